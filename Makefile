@@ -1,0 +1,42 @@
+# The two set-up commands: `make demo` and `make test` (see README.md).
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip
+OUT    ?= out
+
+.PHONY: demo test lint bench bench-peers install install-test clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+
+$(VENV)/.installed: $(PY) pyproject.toml
+	$(PIP) install -q -e .
+	touch $@
+
+$(VENV)/.installed-test: $(PY) pyproject.toml
+	$(PIP) install -q -e '.[dev,train]'
+	touch $@
+
+install: $(VENV)/.installed
+
+install-test: $(VENV)/.installed-test
+
+demo: install
+	$(VENV)/bin/jamgym demo --out $(OUT)/demo
+
+test: install-test
+	$(PY) -m pytest -q
+
+lint: install-test
+	$(VENV)/bin/ruff check jamgym envs agents tests benchmarks
+
+bench: install
+	$(PY) benchmarks/granular.py
+
+bench-peers: install
+	$(PY) benchmarks/peers.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache

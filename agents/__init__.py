@@ -1,0 +1,1 @@
+"""Controllers, evaluation, the PPO trainer and the ``jamgym`` command line."""

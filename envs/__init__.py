@@ -1,0 +1,1 @@
+"""Gymnasium environments over :class:`jamgym.Segment` (see issue: JamSegment-v0)."""

@@ -1,0 +1,72 @@
+"""Input validation helpers: every error names the field, the value and the valid range."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def check_real(name: str, value: float, lo: float | None = None, hi: float | None = None,
+               lo_open: bool = False, hi_open: bool = False) -> float:
+    """Return ``value`` as float if it is finite and inside the range, else raise ValueError."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number, got {value!r}") from None
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    rng = f"{'(' if lo_open or lo is None else '['}{lo_s}, {hi_s}{')' if hi_open or hi is None else ']'}"
+    ok = math.isfinite(x)
+    if ok and lo is not None:
+        ok = x > lo if lo_open else x >= lo
+    if ok and hi is not None:
+        ok = x < hi if hi_open else x <= hi
+    if not ok:
+        raise ValueError(f"{name}={value!r} is outside the valid range {rng}")
+    return x
+
+
+def check_int(name: str, value: int, lo: int | None = None, hi: int | None = None) -> int:
+    """Return ``value`` as int if it is an integer inside [lo, hi], else raise."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    v = int(value)
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        lo_s = "-inf" if lo is None else str(lo)
+        hi_s = "inf" if hi is None else str(hi)
+        raise ValueError(f"{name}={value!r} is outside the valid range [{lo_s}, {hi_s}]")
+    return v
+
+
+def check_choice(name: str, value: str, choices: tuple[str, ...]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise ValueError listing them."""
+    if value not in choices:
+        raise ValueError(f"{name}={value!r} is not one of {', '.join(map(repr, choices))}")
+    return value
+
+
+def as_points(name: str, value, dim: int, n: int | None = None) -> np.ndarray:
+    """Return ``value`` as a finite float64 array of shape (n, dim), else raise."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim == 1 and a.shape[0] == dim and n in (None, 1):
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != dim:
+        raise ValueError(f"{name} must have shape (n, {dim}) for dim={dim}, got shape {a.shape}")
+    if n is not None and a.shape[0] != n:
+        raise ValueError(f"{name} must have {n} rows, got {a.shape[0]}")
+    bad = ~np.isfinite(a).all(axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name} has a non-finite entry at row {k}: {a[k].tolist()}")
+    return np.ascontiguousarray(a)
+
+
+def as_vector(name: str, value, dim: int) -> np.ndarray:
+    """Return ``value`` as a finite float64 vector of length ``dim``, else raise."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape != (dim,):
+        raise ValueError(f"{name} must have {dim} components for dim={dim}, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name}={a.tolist()} has a non-finite component")
+    return a

@@ -1,0 +1,408 @@
+"""Contact force kernels: particle-particle (Verlet half list) and particle-wall.
+
+All arrays are flat float64 struct-of-arrays with three components per vector, also in
+2D (the z components then stay zero). Conventions for a pair (i, j): the unit normal
+``n`` points from i to j, ``delta = r_i + r_j - |x_j - x_i|`` is the overlap, and the
+tangential history ``h`` is the elastic tangential displacement of j's contact point
+relative to i's (it changes sign when i and j swap roles).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..config import (
+    DAMP_RATE,
+    DAMP_RESTITUTION,
+    MODEL_HERTZ,
+    P_DAMP,
+    P_DAMP_MODE,
+    P_GAMMA_N,
+    P_GAMMA_T,
+    P_KN,
+    P_KT,
+    P_LIMIT,
+    P_MODEL,
+    P_MU,
+    P_MU_R,
+)
+
+
+@njit(cache=True, inline="always")
+def interact(cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz, wrx, wry, wrz,
+             h0, h1, h2, g0, g1, g2):
+    """One contact's forces and updated history.
+
+    Args: ``cp`` parameter vector; ``n`` unit normal i->j; ``delta`` overlap (m, > 0);
+    ``m_eff`` (kg) and ``r_eff`` (m) the reduced mass and radius; ``vr`` velocity of j's
+    contact point relative to i's (m/s); ``wr = omega_i - omega_j`` (rad/s); ``h``
+    tangential history (m); ``g`` rolling torque on i (N m).
+    Returns ``fn`` (N, repulsive > 0, acting on j along +n), the tangential force on j
+    ``ft`` (N), the new ``h`` and the new ``g``.
+    """
+    vn = vrx * nx + vry * ny + vrz * nz  # > 0 separating
+    vtx = vrx - vn * nx
+    vty = vry - vn * ny
+    vtz = vrz - vn * nz
+    if cp[P_MODEL] == MODEL_HERTZ:
+        sq = math.sqrt(r_eff * delta)
+        sn = 2.0 * cp[P_KN] * sq
+        st = 8.0 * cp[P_KT] * sq
+        fel = (2.0 / 3.0) * sn * delta
+        cn = 0.0
+        ct = 0.0
+        mode = cp[P_DAMP_MODE]
+        if mode == DAMP_RESTITUTION:
+            cn = cp[P_DAMP] * math.sqrt(sn * m_eff)
+            ct = cp[P_DAMP] * math.sqrt(st * m_eff)
+        elif mode == DAMP_RATE:
+            cn = cp[P_GAMMA_N] * m_eff
+        ct += cp[P_GAMMA_T] * m_eff
+    else:
+        sn = cp[P_KN]
+        st = cp[P_KT]
+        fel = sn * delta
+        cn = 0.0
+        mode = cp[P_DAMP_MODE]
+        if mode == DAMP_RESTITUTION:
+            cn = 2.0 * cp[P_DAMP] * math.sqrt(sn * m_eff)
+        elif mode == DAMP_RATE:
+            cn = cp[P_GAMMA_N] * m_eff
+        ct = cp[P_GAMMA_T] * m_eff
+    fn = fel - cn * vn
+    if cp[P_LIMIT] != 0.0 and fn < 0.0:
+        fn = 0.0
+    afn = abs(fn)
+
+    # tangential spring: rotate the history into the current tangent plane, keep its length
+    hn = h0 * nx + h1 * ny + h2 * nz
+    if hn != 0.0:
+        old = h0 * h0 + h1 * h1 + h2 * h2
+        h0 -= hn * nx
+        h1 -= hn * ny
+        h2 -= hn * nz
+        new = h0 * h0 + h1 * h1 + h2 * h2
+        if new > 0.0:
+            s = math.sqrt(old / new)
+            h0 *= s
+            h1 *= s
+            h2 *= s
+    h0 += vtx * dt
+    h1 += vty * dt
+    h2 += vtz * dt
+    ftx = -st * h0 - ct * vtx
+    fty = -st * h1 - ct * vty
+    ftz = -st * h2 - ct * vtz
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
+    fmax = cp[P_MU] * afn
+    if ft2 > fmax * fmax:
+        s = fmax / math.sqrt(ft2)
+        ftx *= s
+        fty *= s
+        ftz *= s
+        if st > 0.0:
+            h0 = -(ftx + ct * vtx) / st
+            h1 = -(fty + ct * vty) / st
+            h2 = -(ftz + ct * vtz) / st
+
+    # rolling resistance (elastic-plastic spring, Ai et al. 2011): torque g on i
+    mur = cp[P_MU_R]
+    if mur > 0.0:
+        gn = g0 * nx + g1 * ny + g2 * nz
+        g0 -= gn * nx
+        g1 -= gn * ny
+        g2 -= gn * nz
+        wn = wrx * nx + wry * ny + wrz * nz
+        kr = 2.25 * sn * mur * mur * r_eff * r_eff
+        g0 -= kr * (wrx - wn * nx) * dt
+        g1 -= kr * (wry - wn * ny) * dt
+        g2 -= kr * (wrz - wn * nz) * dt
+        gmax = mur * r_eff * afn
+        g2n = g0 * g0 + g1 * g1 + g2 * g2
+        if g2n > gmax * gmax:
+            s = gmax / math.sqrt(g2n)
+            g0 *= s
+            g1 *= s
+            g2 *= s
+    return fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2
+
+
+@njit(cache=True, inline="always")
+def pair_geometry(x, i, j, period):
+    """Minimum-image separation x_j - x_i and its squared length."""
+    dx = x[j, 0] - x[i, 0]
+    dy = x[j, 1] - x[i, 1]
+    dz = x[j, 2] - x[i, 2]
+    if period[0] > 0.0:
+        dx -= period[0] * np.rint(dx / period[0])
+    if period[1] > 0.0:
+        dy -= period[1] * np.rint(dy / period[1])
+    if period[2] > 0.0:
+        dz -= period[2] * np.rint(dz / period[2])
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True)
+def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f, t):
+    """Accumulate pair contact forces ``f`` (N) and torques ``t`` (N m) over a half list.
+
+    Updates the tangential (``hist``) and rolling (``rhist``) history of every listed
+    pair; pairs not in contact get zero history.
+    """
+    n = rad.shape[0]
+    rolling = cp[P_MU_R] > 0.0
+    for i in range(n):
+        ri = rad[i]
+        fxi = 0.0
+        fyi = 0.0
+        fzi = 0.0
+        txi = 0.0
+        tyi = 0.0
+        tzi = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            dx, dy, dz, d2 = pair_geometry(x, i, j, period)
+            rj = rad[j]
+            rs = ri + rj
+            if d2 >= rs * rs:
+                hist[k, 0] = 0.0
+                hist[k, 1] = 0.0
+                hist[k, 2] = 0.0
+                if rolling:
+                    rhist[k, 0] = 0.0
+                    rhist[k, 1] = 0.0
+                    rhist[k, 2] = 0.0
+                continue
+            d = math.sqrt(d2)
+            inv_d = 1.0 / d
+            nx = dx * inv_d
+            ny = dy * inv_d
+            nz = dz * inv_d
+            delta = rs - d
+            ci = ri - 0.5 * delta
+            cj = rj - 0.5 * delta
+            # velocity of j's contact point minus i's: v_j - v_i - (ci w_i + cj w_j) x n
+            ax = ci * w[i, 0] + cj * w[j, 0]
+            ay = ci * w[i, 1] + cj * w[j, 1]
+            az = ci * w[i, 2] + cj * w[j, 2]
+            vrx = v[j, 0] - v[i, 0] - (ay * nz - az * ny)
+            vry = v[j, 1] - v[i, 1] - (az * nx - ax * nz)
+            vrz = v[j, 2] - v[i, 2] - (ax * ny - ay * nx)
+            m_eff = 1.0 / (inv_m[i] + inv_m[j])
+            r_eff = ri * rj / rs
+            g0 = 0.0
+            g1 = 0.0
+            g2 = 0.0
+            if rolling:
+                g0 = rhist[k, 0]
+                g1 = rhist[k, 1]
+                g2 = rhist[k, 2]
+            fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
+                cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz,
+                w[i, 0] - w[j, 0], w[i, 1] - w[j, 1], w[i, 2] - w[j, 2],
+                hist[k, 0], hist[k, 1], hist[k, 2], g0, g1, g2)
+            hist[k, 0] = h0
+            hist[k, 1] = h1
+            hist[k, 2] = h2
+            fx = fn * nx + ftx
+            fy = fn * ny + fty
+            fz = fn * nz + ftz
+            fxi -= fx
+            fyi -= fy
+            fzi -= fz
+            f[j, 0] += fx
+            f[j, 1] += fy
+            f[j, 2] += fz
+            # n x ft
+            cx = ny * ftz - nz * fty
+            cy = nz * ftx - nx * ftz
+            cz = nx * fty - ny * ftx
+            txi -= ci * cx
+            tyi -= ci * cy
+            tzi -= ci * cz
+            t[j, 0] -= cj * cx
+            t[j, 1] -= cj * cy
+            t[j, 2] -= cj * cz
+            if rolling:
+                rhist[k, 0] = g0
+                rhist[k, 1] = g1
+                rhist[k, 2] = g2
+                txi += g0
+                tyi += g1
+                tzi += g2
+                t[j, 0] -= g0
+                t[j, 1] -= g1
+                t[j, 2] -= g2
+        f[i, 0] += fxi
+        f[i, 1] += fyi
+        f[i, 2] += fzi
+        t[i, 0] += txi
+        t[i, 1] += tyi
+        t[i, 2] += tzi
+
+
+@njit(cache=True, inline="always")
+def wall_contact(x, v, w, rad, i, wp, wn, wv, k):
+    """Geometry of particle i against wall k: (delta, n (particle->wall), c, vr)."""
+    nwx = wn[k, 0]
+    nwy = wn[k, 1]
+    nwz = wn[k, 2]
+    dist = (x[i, 0] - wp[k, 0]) * nwx + (x[i, 1] - wp[k, 1]) * nwy + (x[i, 2] - wp[k, 2]) * nwz
+    delta = rad[i] - dist
+    nx = -nwx
+    ny = -nwy
+    nz = -nwz
+    c = dist
+    # wall point velocity minus particle contact point velocity (v_i + w_i x c n)
+    vrx = wv[k, 0] - v[i, 0] - c * (w[i, 1] * nz - w[i, 2] * ny)
+    vry = wv[k, 1] - v[i, 1] - c * (w[i, 2] * nx - w[i, 0] * nz)
+    vrz = wv[k, 2] - v[i, 2] - c * (w[i, 0] * ny - w[i, 1] * nx)
+    return delta, nx, ny, nz, c, vrx, vry, vrz
+
+
+@njit(cache=True)
+def wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t):
+    """Accumulate particle-wall contact forces and torques (walls are rigid, infinite mass)."""
+    n = rad.shape[0]
+    nw = wp.shape[0]
+    rolling = wcp[P_MU_R] > 0.0
+    for i in range(n):
+        if fixed[i]:
+            continue
+        for k in range(nw):
+            delta, nx, ny, nz, c, vrx, vry, vrz = wall_contact(x, v, w, rad, i, wp, wn, wv, k)
+            if delta <= 0.0:
+                whist[i, k, 0] = 0.0
+                whist[i, k, 1] = 0.0
+                whist[i, k, 2] = 0.0
+                if rolling:
+                    wrhist[i, k, 0] = 0.0
+                    wrhist[i, k, 1] = 0.0
+                    wrhist[i, k, 2] = 0.0
+                continue
+            m_eff = 1.0 / inv_m[i]
+            g0 = 0.0
+            g1 = 0.0
+            g2 = 0.0
+            if rolling:
+                g0 = wrhist[i, k, 0]
+                g1 = wrhist[i, k, 1]
+                g2 = wrhist[i, k, 2]
+            fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
+                wcp, dt, nx, ny, nz, delta, m_eff, rad[i], vrx, vry, vrz,
+                w[i, 0], w[i, 1], w[i, 2],
+                whist[i, k, 0], whist[i, k, 1], whist[i, k, 2], g0, g1, g2)
+            whist[i, k, 0] = h0
+            whist[i, k, 1] = h1
+            whist[i, k, 2] = h2
+            # force on the particle is minus the force on the wall ("j")
+            f[i, 0] -= fn * nx + ftx
+            f[i, 1] -= fn * ny + fty
+            f[i, 2] -= fn * nz + ftz
+            t[i, 0] -= c * (ny * ftz - nz * fty)
+            t[i, 1] -= c * (nz * ftx - nx * ftz)
+            t[i, 2] -= c * (nx * fty - ny * ftx)
+            if rolling:
+                wrhist[i, k, 0] = g0
+                wrhist[i, k, 1] = g1
+                wrhist[i, k, 2] = g2
+                t[i, 0] += g0
+                t[i, 1] += g1
+                t[i, 2] += g2
+
+
+@njit(cache=True)
+def pair_report(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, out_ij, out_f):
+    """List touching pairs without changing any history.
+
+    Writes ``out_ij[m] = (i, j)`` and ``out_f[m] = (delta, fn, nx, ny, nz, ftx, fty, ftz,
+    elastic energy)`` for each touching pair; returns the count. The forces are those the
+    next step would apply (history advanced by one step, not stored).
+    """
+    n = rad.shape[0]
+    m = 0
+    for i in range(n):
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            dx, dy, dz, d2 = pair_geometry(x, i, j, period)
+            rs = rad[i] + rad[j]
+            if d2 >= rs * rs:
+                continue
+            d = math.sqrt(d2)
+            nx = dx / d
+            ny = dy / d
+            nz = dz / d
+            delta = rs - d
+            ci = rad[i] - 0.5 * delta
+            cj = rad[j] - 0.5 * delta
+            ax = ci * w[i, 0] + cj * w[j, 0]
+            ay = ci * w[i, 1] + cj * w[j, 1]
+            az = ci * w[i, 2] + cj * w[j, 2]
+            vrx = v[j, 0] - v[i, 0] - (ay * nz - az * ny)
+            vry = v[j, 1] - v[i, 1] - (az * nx - ax * nz)
+            vrz = v[j, 2] - v[i, 2] - (ax * ny - ay * nx)
+            m_eff = 1.0 / (inv_m[i] + inv_m[j])
+            r_eff = rad[i] * rad[j] / rs
+            fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
+                cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz,
+                w[i, 0] - w[j, 0], w[i, 1] - w[j, 1], w[i, 2] - w[j, 2],
+                hist[k, 0], hist[k, 1], hist[k, 2], rhist[k, 0], rhist[k, 1], rhist[k, 2])
+            out_ij[m, 0] = i
+            out_ij[m, 1] = j
+            out_f[m, 0] = delta
+            out_f[m, 1] = fn
+            out_f[m, 2] = nx
+            out_f[m, 3] = ny
+            out_f[m, 4] = nz
+            out_f[m, 5] = ftx
+            out_f[m, 6] = fty
+            out_f[m, 7] = ftz
+            out_f[m, 8] = elastic_energy(cp, delta, r_eff, hist[k, 0], hist[k, 1], hist[k, 2])
+            m += 1
+    return m
+
+
+@njit(cache=True)
+def wall_report(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, out_ij, out_f):
+    """List particle-wall contacts (same columns as :func:`pair_report`); returns the count."""
+    n = rad.shape[0]
+    m = 0
+    for i in range(n):
+        if fixed[i]:
+            continue
+        for k in range(wp.shape[0]):
+            delta, nx, ny, nz, c, vrx, vry, vrz = wall_contact(x, v, w, rad, i, wp, wn, wv, k)
+            if delta <= 0.0:
+                continue
+            fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
+                wcp, dt, nx, ny, nz, delta, 1.0 / inv_m[i], rad[i], vrx, vry, vrz,
+                w[i, 0], w[i, 1], w[i, 2], whist[i, k, 0], whist[i, k, 1], whist[i, k, 2],
+                wrhist[i, k, 0], wrhist[i, k, 1], wrhist[i, k, 2])
+            out_ij[m, 0] = i
+            out_ij[m, 1] = k
+            out_f[m, 0] = delta
+            out_f[m, 1] = fn
+            out_f[m, 2] = nx
+            out_f[m, 3] = ny
+            out_f[m, 4] = nz
+            out_f[m, 5] = ftx
+            out_f[m, 6] = fty
+            out_f[m, 7] = ftz
+            out_f[m, 8] = elastic_energy(wcp, delta, rad[i], whist[i, k, 0], whist[i, k, 1],
+                                         whist[i, k, 2])
+            m += 1
+    return m
+
+
+@njit(cache=True)
+def elastic_energy(cp, delta, r_eff, h0, h1, h2):
+    """Elastic energy (J) stored in one contact: normal spring plus tangential spring."""
+    h2s = h0 * h0 + h1 * h1 + h2 * h2
+    if cp[P_MODEL] == MODEL_HERTZ:
+        sq = math.sqrt(r_eff * delta)
+        # 8/15 E* sqrt(R*) delta^(5/2); tangential 1/2 (8 G* sqrt(R* delta)) |h|^2
+        return (8.0 / 15.0) * cp[P_KN] * sq * delta * delta + 4.0 * cp[P_KT] * sq * h2s
+    return 0.5 * cp[P_KN] * delta * delta + 0.5 * cp[P_KT] * h2s

@@ -1,0 +1,633 @@
+"""`World`: a generic 2D/3D discrete element method engine on Numba kernels.
+
+The class owns flat struct-of-arrays state (three components per vector in 2D too; the z
+components stay zero) and calls the compiled kernels in ``jamgym.kernels``. Particles are
+reordered internally by cell at neighbour-list rebuilds for memory locality; every public
+array and index is in the user's order (the order particles were added).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from ._checks import as_points, as_vector, check_choice, check_int, check_real
+from .config import ContactModel
+from .kernels import contact as _ck
+from .kernels import integrate as _ik
+
+__all__ = ["World", "Contacts", "SimulationError"]
+
+
+class SimulationError(FloatingPointError):
+    """The simulation became non-finite (diverged); ``step`` and ``particle`` say where."""
+
+    def __init__(self, message: str, step: int, particle: int):
+        super().__init__(message)
+        self.step = step
+        self.particle = particle
+
+
+class Contacts(NamedTuple):
+    """Touching pairs. ``pairs[m] = (i, j)`` (user indices; for wall contacts j is the wall
+    index), ``overlaps`` (m), ``normals`` unit i->j, ``normal_forces`` (N, > 0 repulsive,
+    the magnitude on j along the normal), ``tangential_forces`` (N, on j), ``energies`` (J,
+    elastic energy stored in the contact)."""
+
+    pairs: np.ndarray
+    overlaps: np.ndarray
+    normals: np.ndarray
+    normal_forces: np.ndarray
+    tangential_forces: np.ndarray
+    energies: np.ndarray
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+class World:
+    """A DEM world of spheres (or discs) with contacts, walls, gravity and external forces.
+
+    Args:
+        dim: 2 (planar; spheres moving in the plane) or 3.
+        dt: time step, s. Must not exceed ``dt_safety`` times the critical step of the
+            stiffest contact (checked when stepping; see :attr:`critical_dt`).
+        gravity: gravitational acceleration vector, m/s^2 (``dim`` components).
+        contact: the contact law (:class:`ContactModel`).
+        integrator: ``"euler"`` (semi-implicit Euler, the proposal's scheme) or ``"verlet"``.
+        skin: Verlet skin, m (default half the largest radius).
+        periodic: per axis ``None`` or ``(lo, hi)`` for a periodic box along that axis.
+        thickness: in 2D, give a disc thickness (m) to use disc mass ``rho pi r^2 t`` and
+            inertia ``m r^2 / 2`` instead of spheres.
+        dt_safety: fraction of the critical time step that ``dt`` may reach, in (0, 1].
+        sort: reorder particles by cell at each rebuild (faster for large systems).
+    """
+
+    def __init__(self, dim: int = 3, dt: float = 1e-5, gravity: Sequence[float] | None = None,
+                 contact: ContactModel | None = None, integrator: str = "euler",
+                 skin: float | None = None,
+                 periodic: Sequence[tuple[float, float] | None] | None = None,
+                 thickness: float | None = None, dt_safety: float = 0.5,
+                 sort: bool = True) -> None:
+        self._dim = check_int("dim", dim, 2, 3)
+        self._dt = check_real("dt", dt, 0.0, None, lo_open=True)
+        if gravity is None:
+            gravity = (0.0,) * self._dim
+        g = as_vector("gravity", gravity, self._dim)
+        self._g = np.zeros(3)
+        self._g[: self._dim] = g
+        if contact is None:
+            contact = ContactModel()
+        if not isinstance(contact, ContactModel):
+            raise TypeError(f"contact must be a ContactModel, got {type(contact).__name__}")
+        self._contact = contact
+        self._integrator = check_choice("integrator", integrator, ("euler", "verlet"))
+        self._skin_arg = None if skin is None else check_real("skin", skin, 0.0, None,
+                                                              lo_open=True)
+        self._dt_safety = check_real("dt_safety", dt_safety, 0.0, 1.0, lo_open=True)
+        self._sort = bool(sort)
+        if thickness is not None:
+            if self._dim != 2:
+                raise ValueError(f"thickness={thickness!r} is only valid for dim=2")
+            thickness = check_real("thickness", thickness, 0.0, None, lo_open=True)
+        self._thickness = thickness
+        self._period = np.zeros(3)
+        self._box_lo = np.zeros(3)
+        if periodic is not None:
+            if len(periodic) != self._dim:
+                raise ValueError(f"periodic must have {self._dim} entries (one per axis), "
+                                 f"got {len(periodic)}")
+            for a, p in enumerate(periodic):
+                if p is None:
+                    continue
+                lo, hi = (check_real(f"periodic[{a}][0]", p[0]),
+                          check_real(f"periodic[{a}][1]", p[1]))
+                if hi <= lo:
+                    raise ValueError(f"periodic[{a}]=({lo}, {hi}) needs hi > lo")
+                self._period[a] = hi - lo
+                self._box_lo[a] = lo
+
+        n = 0
+        self._x = np.zeros((n, 3))
+        self._v = np.zeros((n, 3))
+        self._w = np.zeros((n, 3))
+        self._f = np.zeros((n, 3))
+        self._t = np.zeros((n, 3))
+        self._fext = np.zeros((n, 3))
+        self._xref = np.zeros((n, 3))
+        self._rad = np.zeros(n)
+        self._inv_m = np.zeros(n)
+        self._inv_I = np.zeros(n)
+        self._mass = np.zeros(n)
+        self._fixed = np.zeros(n, dtype=np.uint8)
+        self._ids = np.zeros(n, dtype=np.int64)
+        self._mass_by_id = np.zeros(n)
+        self._rho_by_id = np.zeros(n)
+        self._wp = np.zeros((0, 3))
+        self._wn = np.zeros((0, 3))
+        self._wv = np.zeros((0, 3))
+        self._whist = np.zeros((0, 0, 3))
+        self._wrhist = np.zeros((0, 0, 3))
+        self._start = np.zeros(1, dtype=np.int64)
+        self._nbr = np.zeros(0, dtype=np.int64)
+        self._hist = np.zeros((0, 3))
+        self._rhist = np.zeros((0, 3))
+        self._excl = np.zeros((0, 2), dtype=np.int64)
+        self._need_rebuild = True
+        self._have_forces = False
+        self._inv_cache: np.ndarray | None = None
+        self._dt_checked = False
+        self._time = 0.0
+        self._steps = 0
+        self.rebuilds = 0
+        self._cp = contact.pair_params()
+        self._wcp = contact.wall_params()
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def dim(self) -> int:
+        """Spatial dimension (2 or 3)."""
+        return self._dim
+
+    @property
+    def dt(self) -> float:
+        """Time step, s."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        self._dt = check_real("dt", value, 0.0, None, lo_open=True)
+        self._dt_checked = False
+
+    @property
+    def time(self) -> float:
+        """Simulated time, s."""
+        return self._time
+
+    @property
+    def steps(self) -> int:
+        """Number of steps taken."""
+        return self._steps
+
+    @property
+    def n(self) -> int:
+        """Number of particles."""
+        return self._rad.shape[0]
+
+    @property
+    def n_walls(self) -> int:
+        """Number of planar walls."""
+        return self._wp.shape[0]
+
+    @property
+    def contact(self) -> ContactModel:
+        """The contact law."""
+        return self._contact
+
+    @contact.setter
+    def contact(self, model: ContactModel) -> None:
+        if not isinstance(model, ContactModel):
+            raise TypeError(f"contact must be a ContactModel, got {type(model).__name__}")
+        self._contact = model
+        self._cp = model.pair_params()
+        self._wcp = model.wall_params()
+        self._dt_checked = False
+
+    @property
+    def skin(self) -> float:
+        """Verlet skin, m."""
+        if self._skin_arg is not None:
+            return self._skin_arg
+        return 0.5 * float(self._rad.max()) if self.n else 1e-3
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """Gravity vector, m/s^2."""
+        return _readonly(self._g[: self._dim].copy())
+
+    def _inv(self) -> np.ndarray:
+        """user index -> internal index."""
+        if self._inv_cache is None:
+            inv = np.empty(self.n, dtype=np.int64)
+            inv[self._ids] = np.arange(self.n)
+            self._inv_cache = inv
+        return self._inv_cache
+
+    def _user(self, a: np.ndarray) -> np.ndarray:
+        out = np.empty_like(a)
+        out[self._ids] = a
+        return out
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Particle centres, m, shape (n, dim) (read-only copy, user order)."""
+        return _readonly(self._user(self._x)[:, : self._dim])
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Particle velocities, m/s, shape (n, dim)."""
+        return _readonly(self._user(self._v)[:, : self._dim])
+
+    @property
+    def angular_velocities(self) -> np.ndarray:
+        """Angular velocities, rad/s: shape (n, 3) in 3D, (n,) (about z) in 2D."""
+        w = self._user(self._w)
+        return _readonly(w[:, 2].copy() if self._dim == 2 else w)
+
+    @property
+    def forces(self) -> np.ndarray:
+        """Net non-gravitational force on each particle at the last evaluation, N."""
+        return _readonly(self._user(self._f)[:, : self._dim])
+
+    @property
+    def radii(self) -> np.ndarray:
+        """Particle radii, m."""
+        return _readonly(self._user(self._rad))
+
+    @property
+    def masses(self) -> np.ndarray:
+        """Particle masses, kg."""
+        return _readonly(self._mass_by_id.copy())
+
+    @property
+    def fixed(self) -> np.ndarray:
+        """Boolean mask of fixed particles (they move only with their prescribed velocity)."""
+        return _readonly(self._user(self._fixed).astype(bool))
+
+    # ------------------------------------------------------------------ building
+    def add_particles(self, positions, radii, density: float | Sequence[float] = 2500.0,
+                      velocities=None, angular_velocities=None, fixed=False) -> np.ndarray:
+        """Add particles; returns their (user) indices.
+
+        Args:
+            positions: (k, dim) centres, m.
+            radii: scalar or (k,) radii, m (> 0).
+            density: scalar or (k,) density, kg/m^3 (> 0).
+            velocities: optional (k, dim), m/s.
+            angular_velocities: optional, rad/s: (k, 3) in 3D, (k,) in 2D.
+            fixed: bool or (k,) bools; fixed particles are not integrated.
+        """
+        d = self._dim
+        x = as_points("positions", positions, d)
+        k = x.shape[0]
+        r = np.broadcast_to(np.asarray(radii, dtype=np.float64), (k,)).copy() \
+            if np.ndim(radii) == 0 else np.asarray(radii, dtype=np.float64)
+        if r.shape != (k,):
+            raise ValueError(f"radii must be a scalar or have shape ({k},), got {r.shape}")
+        bad = ~(np.isfinite(r) & (r > 0))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"radii[{i}]={r[i]!r} is outside the valid range (0, inf)")
+        rho = np.broadcast_to(np.asarray(density, dtype=np.float64), (k,)).copy() \
+            if np.ndim(density) == 0 else np.asarray(density, dtype=np.float64)
+        if rho.shape != (k,):
+            raise ValueError(f"density must be a scalar or have shape ({k},), got {rho.shape}")
+        bad = ~(np.isfinite(rho) & (rho > 0))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"density[{i}]={rho[i]!r} is outside the valid range (0, inf)")
+        v = np.zeros((k, d)) if velocities is None else as_points("velocities", velocities, d, k)
+        w3 = np.zeros((k, 3))
+        if angular_velocities is not None:
+            if d == 2:
+                wz = np.asarray(angular_velocities, dtype=np.float64).reshape(-1)
+                if wz.shape != (k,) or not np.isfinite(wz).all():
+                    raise ValueError(f"angular_velocities must be {k} finite values in 2D")
+                w3[:, 2] = wz
+            else:
+                w3 = as_points("angular_velocities", angular_velocities, 3, k)
+        fx = np.broadcast_to(np.asarray(fixed, dtype=bool), (k,)).astype(np.uint8)
+
+        if self._thickness is not None:
+            m = rho * math.pi * r**2 * self._thickness
+            inertia = 0.5 * m * r**2
+        else:
+            m = rho * (4.0 / 3.0) * math.pi * r**3
+            inertia = 0.4 * m * r**2
+        inv_m = np.where(fx > 0, 0.0, 1.0 / m)
+        inv_i = np.where(fx > 0, 0.0, 1.0 / inertia)
+        x3 = np.zeros((k, 3))
+        x3[:, :d] = x
+        v3 = np.zeros((k, 3))
+        v3[:, :d] = v
+        if self._dim == 2:
+            w3[:, :2] = 0.0
+        n0 = self.n
+        ids = np.arange(n0, n0 + k, dtype=np.int64)
+        cat = np.concatenate
+        self._x = cat([self._x, x3])
+        self._v = cat([self._v, v3])
+        self._w = cat([self._w, w3])
+        self._f = cat([self._f, np.zeros((k, 3))])
+        self._t = cat([self._t, np.zeros((k, 3))])
+        self._fext = cat([self._fext, np.zeros((k, 3))])
+        self._xref = cat([self._xref, x3])
+        self._rad = cat([self._rad, r])
+        self._inv_m = cat([self._inv_m, inv_m])
+        self._inv_I = cat([self._inv_I, inv_i])
+        self._mass = cat([self._mass, m])
+        self._fixed = cat([self._fixed, fx])
+        self._ids = cat([self._ids, ids])
+        self._mass_by_id = cat([self._mass_by_id, m])
+        self._rho_by_id = cat([self._rho_by_id, rho])
+        nw = self.n_walls
+        self._whist = cat([self._whist.reshape(n0, nw, 3), np.zeros((k, nw, 3))])
+        self._wrhist = cat([self._wrhist.reshape(n0, nw, 3), np.zeros((k, nw, 3))])
+        self._structure_changed()
+        return ids
+
+    def add_wall(self, point, normal, velocity=None) -> int:
+        """Add an infinite rigid plane through ``point`` whose unit ``normal`` points into
+        the domain; optional constant ``velocity`` (m/s). Returns the wall index."""
+        d = self._dim
+        p = as_vector("point", point, d)
+        nrm = as_vector("normal", normal, d)
+        ln = float(np.linalg.norm(nrm))
+        if ln == 0.0:
+            raise ValueError("normal must be a non-zero vector")
+        vel = np.zeros(d) if velocity is None else as_vector("velocity", velocity, d)
+        p3, n3, v3 = np.zeros(3), np.zeros(3), np.zeros(3)
+        p3[:d], n3[:d], v3[:d] = p, nrm / ln, vel
+        self._wp = np.concatenate([self._wp, p3[None]])
+        self._wn = np.concatenate([self._wn, n3[None]])
+        self._wv = np.concatenate([self._wv, v3[None]])
+        n = self.n
+        self._whist = np.concatenate([self._whist.reshape(n, -1, 3), np.zeros((n, 1, 3))], 1)
+        self._wrhist = np.concatenate([self._wrhist.reshape(n, -1, 3), np.zeros((n, 1, 3))], 1)
+        self._have_forces = False
+        return self.n_walls - 1
+
+    @property
+    def walls(self) -> tuple[np.ndarray, np.ndarray]:
+        """(points, unit normals) of the walls, shape (n_walls, dim) each."""
+        d = self._dim
+        return _readonly(self._wp[:, :d].copy()), _readonly(self._wn[:, :d].copy())
+
+    def exclude_pairs(self, pairs) -> None:
+        """Never let the listed particle pairs (user indices, shape (m, 2)) touch."""
+        p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        if p.size and (p.min() < 0 or p.max() >= self.n):
+            raise ValueError(f"exclude_pairs: indices must be in [0, {self.n - 1}]")
+        if (p[:, 0] == p[:, 1]).any():
+            raise ValueError("exclude_pairs: a particle cannot be paired with itself")
+        self._excl = np.ascontiguousarray(np.concatenate([self._excl, p]))
+        self._need_rebuild = True
+
+    def _structure_changed(self) -> None:
+        self._need_rebuild = True
+        self._have_forces = False
+        self._inv_cache = None
+        self._dt_checked = False
+
+    def _index(self, idx) -> np.ndarray:
+        i = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        if i.size and (i.min() < 0 or i.max() >= self.n):
+            raise IndexError(f"particle index out of range [0, {self.n - 1}]: {idx!r}")
+        return self._inv()[i]
+
+    def set_positions(self, idx, positions) -> None:
+        """Move particles ``idx`` (user indices) to ``positions`` (m)."""
+        k = self._index(idx)
+        self._x[k, : self._dim] = as_points("positions", positions, self._dim, len(k))
+        self._need_rebuild = True
+        self._have_forces = False
+
+    def set_velocities(self, idx, velocities) -> None:
+        """Set the velocities (m/s) of particles ``idx``."""
+        k = self._index(idx)
+        self._v[k, : self._dim] = as_points("velocities", velocities, self._dim, len(k))
+        self._have_forces = False
+
+    def set_angular_velocities(self, idx, omega) -> None:
+        """Set angular velocities (rad/s): (k, 3) in 3D, (k,) about z in 2D."""
+        k = self._index(idx)
+        if self._dim == 2:
+            wz = np.asarray(omega, dtype=np.float64).reshape(-1)
+            if wz.shape != (len(k),) or not np.isfinite(wz).all():
+                raise ValueError(f"omega must be {len(k)} finite values in 2D")
+            self._w[k, 2] = wz
+        else:
+            self._w[k] = as_points("omega", omega, 3, len(k))
+        self._have_forces = False
+
+    def set_external_force(self, idx, force) -> None:
+        """Set a constant external force (N) on particles ``idx`` (replaces the previous)."""
+        k = self._index(idx)
+        f = np.asarray(force, dtype=np.float64)
+        if f.shape == (self._dim,):
+            f = np.broadcast_to(f, (len(k), self._dim))
+        self._fext[k, : self._dim] = as_points("force", f, self._dim, len(k))
+        self._have_forces = False
+
+    def set_fixed(self, idx, fixed: bool = True) -> None:
+        """Fix (or free) particles ``idx``; fixed ones move only with their velocity."""
+        k = self._index(idx)
+        self._fixed[k] = 1 if fixed else 0
+        ids = self._ids[k]
+        m = self._mass_by_id[ids]
+        r = self._rad[k]
+        inertia = (0.5 if self._thickness is not None else 0.4) * m * r**2
+        self._inv_m[k] = 0.0 if fixed else 1.0 / m
+        self._inv_I[k] = 0.0 if fixed else 1.0 / inertia
+        self._dt_checked = False
+        self._have_forces = False
+
+    # ------------------------------------------------------------------ time step
+    @property
+    def critical_dt(self) -> float:
+        """Critical (stability) time step of the stiffest contact, s.
+
+        Linear model: ``2/omega (sqrt(1 + zeta^2) - zeta)`` with ``omega^2`` the larger of
+        ``k_n/m*`` and ``k_t (1 + m r^2/I)/m*`` for the lightest free pair (``m* = m/2``),
+        the bound of symplectic Euler on a damped oscillator. Hertz model: the Rayleigh
+        time ``pi r sqrt(rho/G)/(0.1631 nu + 0.8766)`` of the smallest free particle.
+        """
+        free = self._fixed == 0
+        if not free.any():
+            return math.inf
+        c = self._contact
+        if c.model == "hertz":
+            rho = self._rho_by_id[self._ids[free]]
+            r = self._rad[free]
+            g = c.shear_modulus
+            return float(np.min(math.pi * r * np.sqrt(rho / g))
+                         / (0.1631 * c.poisson_ratio + 0.8766))
+        m_star = 0.5 * float(self._mass[free].min())
+        rot = 3.0 if self._thickness is not None else 3.5
+        k = max(c.stiffness, c.kt * rot)
+        omega = math.sqrt(k / m_star)
+        if c.effective_restitution is not None:
+            zeta = c.damping_ratio
+        else:
+            zeta = 0.5 * c.damping_rate * math.sqrt(m_star / c.stiffness)
+        return 2.0 / omega * (math.sqrt(1.0 + zeta * zeta) - zeta)
+
+    @property
+    def stable_dt(self) -> float:
+        """Largest allowed time step: ``dt_safety * critical_dt``, s."""
+        return self._dt_safety * self.critical_dt
+
+    def _check_dt(self) -> None:
+        if self._dt_checked:
+            return
+        bound = self.stable_dt
+        if self._dt > bound:
+            raise ValueError(
+                f"dt={self._dt:g} s exceeds the stable bound {bound:.4g} s "
+                f"(dt_safety={self._dt_safety:g} x critical dt {self.critical_dt:.4g} s of the "
+                f"stiffest contact); use dt <= {bound:.4g}"
+            )
+        self._dt_checked = True
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` time steps. Raises :class:`SimulationError` if the state becomes
+        non-finite (naming the step and the particle)."""
+        n = check_int("n", n, 0, None)
+        if n == 0 or self.n == 0:
+            self._time += n * self._dt
+            self._steps += n
+            return
+        self._check_dt()
+        nw = self.n_walls
+        n_p = self.n
+        whist3 = self._whist.reshape(n_p, nw, 3)
+        wrhist3 = self._wrhist.reshape(n_p, nw, 3)
+        whist2 = whist3.reshape(n_p, 3 * nw)
+        wrhist2 = wrhist3.reshape(n_p, 3 * nw)
+        integ = _ik.VERLET if self._integrator == "verlet" else _ik.EULER
+        status, done, bad, nreb, need, start, nbr, hist, rhist = _ik.run_loop(
+            n, integ, self._dim == 2, self._dt, self._g, self._x, self._v, self._w, self._f,
+            self._t, self._fext, self._xref, self._rad, self._inv_m, self._inv_I, self._fixed,
+            self._ids, whist2, wrhist2, self._start, self._nbr, self._hist, self._rhist,
+            self.skin, self._period, self._box_lo, self._sort, self._excl,
+            max(4 * n_p, 64), self._wp, self._wn, self._wv, whist3, wrhist3, self._cp,
+            self._wcp, self._need_rebuild, self._have_forces)
+        self._start, self._nbr, self._hist, self._rhist = start, nbr, hist, rhist
+        self._need_rebuild = bool(need)
+        self._have_forces = True
+        self.rebuilds += nreb
+        if nreb and self._sort:
+            self._inv_cache = None
+        self._steps += done
+        self._time += done * self._dt
+        if status == _ik.NONFINITE:
+            self._have_forces = False
+            uid = int(self._ids[bad])
+            raise SimulationError(
+                f"simulation diverged: particle {uid} became non-finite at step "
+                f"{self._steps} (t = {self._time:.6g} s); reduce dt (now {self._dt:g} s, "
+                f"stable bound {self.stable_dt:.4g} s) or check the loads",
+                step=self._steps, particle=uid)
+
+    def run(self, duration: float) -> None:
+        """Advance by ``duration`` seconds (rounded to whole steps)."""
+        duration = check_real("duration", duration, 0.0, None)
+        self.step(int(round(duration / self._dt)))
+
+    # ------------------------------------------------------------------ diagnostics
+    def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy of free particles, J."""
+        free = self._fixed == 0
+        m = self._mass[free]
+        v2 = (self._v[free] ** 2).sum(axis=1)
+        inertia = np.where(self._inv_I[free] > 0, 1.0 / np.where(self._inv_I[free] > 0,
+                                                                 self._inv_I[free], 1.0), 0.0)
+        w2 = (self._w[free] ** 2).sum(axis=1)
+        return float(0.5 * (m * v2).sum() + 0.5 * (inertia * w2).sum())
+
+    def _ensure_list(self) -> None:
+        if self._need_rebuild and self.n:
+            nw = self.n_walls
+            w2 = self._whist.reshape(self.n, 3 * nw)
+            r2 = self._wrhist.reshape(self.n, 3 * nw)
+            self._start, self._nbr, self._hist, self._rhist = _ik.rebuild(
+                self._x, self._v, self._w, self._f, self._t, self._fext, self._xref,
+                self._rad, self._inv_m, self._inv_I, self._fixed, self._ids, w2, r2,
+                self._start, self._nbr, self._hist, self._rhist, self.skin, self._period,
+                self._box_lo, self._dim == 2, self._sort, self._excl, max(4 * self.n, 64))
+            self._need_rebuild = False
+            self._inv_cache = None
+            self.rebuilds += 1
+
+    def _report(self, walls: bool) -> Contacts:
+        self._ensure_list()
+        d = self._dim
+        if walls:
+            cap = self.n * max(self.n_walls, 1)
+            ij = np.zeros((cap, 2), dtype=np.int64)
+            out = np.zeros((cap, 9))
+            nw = self.n_walls
+            m = _ck.wall_report(self._x, self._v, self._w, self._rad, self._inv_m,
+                                self._fixed, self._wp, self._wn, self._wv,
+                                self._whist.reshape(self.n, nw, 3),
+                                self._wrhist.reshape(self.n, nw, 3), self._wcp, self._dt,
+                                ij, out)
+            ij = ij[:m].copy()
+            ij[:, 0] = self._ids[ij[:, 0]]
+        else:
+            cap = max(int(self._start[-1]), 1)
+            ij = np.zeros((cap, 2), dtype=np.int64)
+            out = np.zeros((cap, 9))
+            m = _ck.pair_report(self._x, self._v, self._w, self._rad, self._inv_m,
+                                self._start, self._nbr, self._hist, self._rhist, self._period,
+                                self._cp, self._dt, ij, out)
+            ij = self._ids[ij[:m]]
+            out_sign = ij[:, 0] > ij[:, 1]
+            ij = np.sort(ij, axis=1)
+        out = out[:m]
+        normals = out[:, 2:5].copy()
+        ft = out[:, 5:8].copy()
+        if not walls:
+            # report every pair as (i < j) in user indices: swap roles where needed
+            normals[out_sign] *= -1.0
+            ft[out_sign] *= -1.0
+        return Contacts(ij, out[:, 0].copy(), normals[:, :d], out[:, 1].copy(), ft[:, :d],
+                        out[:, 8].copy())
+
+    def contacts(self) -> Contacts:
+        """Touching particle pairs (i < j, user indices) with overlaps and forces."""
+        return self._report(walls=False)
+
+    def wall_contacts(self) -> Contacts:
+        """Particle-wall contacts: ``pairs[m] = (particle, wall)``."""
+        return self._report(walls=True)
+
+    def potential_energy(self) -> float:
+        """Elastic energy stored in all contacts (pairs and walls), J."""
+        return float(self.contacts().energies.sum() + self.wall_contacts().energies.sum())
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum of free particles, kg m/s."""
+        free = self._fixed == 0
+        return (self._mass[free, None] * self._v[free]).sum(axis=0)[: self._dim]
+
+    # ------------------------------------------------------------------ state
+    _STATE = ("_x", "_v", "_w", "_f", "_t", "_fext", "_xref", "_rad", "_inv_m", "_inv_I",
+              "_mass", "_fixed", "_ids", "_wp", "_wn", "_wv", "_whist", "_wrhist", "_start",
+              "_nbr", "_hist", "_rhist", "_excl", "_mass_by_id", "_rho_by_id")
+
+    def get_state(self) -> dict:
+        """A deep copy of the full dynamic state (restoring it replays bit for bit)."""
+        s = {k: getattr(self, k).copy() for k in self._STATE}
+        s.update(time=self._time, steps=self._steps, need_rebuild=self._need_rebuild,
+                 have_forces=self._have_forces, dt=self._dt, contact=self._contact)
+        return s
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from :meth:`get_state`."""
+        for k in self._STATE:
+            setattr(self, k, state[k].copy())
+        self._time = state["time"]
+        self._steps = state["steps"]
+        self._need_rebuild = state["need_rebuild"]
+        self._have_forces = state["have_forces"]
+        self._dt = state["dt"]
+        self.contact = state["contact"]
+        self._inv_cache = None
+        self._dt_checked = False
