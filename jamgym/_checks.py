@@ -16,14 +16,17 @@ def check_real(name: str, value: float, lo: float | None = None, hi: float | Non
         raise TypeError(f"{name} must be a real number, got {value!r}") from None
     lo_s = "-inf" if lo is None else f"{lo:g}"
     hi_s = "inf" if hi is None else f"{hi:g}"
-    rng = f"{'(' if lo_open or lo is None else '['}{lo_s}, {hi_s}{')' if hi_open or hi is None else ']'}"
+    left = "(" if lo_open or lo is None else "["
+    right = ")" if hi_open or hi is None else "]"
+    rng = f"{left}{lo_s}, {hi_s}{right}"
     ok = math.isfinite(x)
     if ok and lo is not None:
         ok = x > lo if lo_open else x >= lo
     if ok and hi is not None:
         ok = x < hi if hi_open else x <= hi
     if not ok:
-        raise ValueError(f"{name}={value!r} is outside the valid range {rng}")
+        shown = value if isinstance(value, (int, float)) else x  # not "np.float64(...)"
+        raise ValueError(f"{name}={shown!r} is outside the valid range {rng}")
     return x
 
 
@@ -35,7 +38,7 @@ def check_int(name: str, value: int, lo: int | None = None, hi: int | None = Non
     if (lo is not None and v < lo) or (hi is not None and v > hi):
         lo_s = "-inf" if lo is None else str(lo)
         hi_s = "inf" if hi is None else str(hi)
-        raise ValueError(f"{name}={value!r} is outside the valid range [{lo_s}, {hi_s}]")
+        raise ValueError(f"{name}={v!r} is outside the valid range [{lo_s}, {hi_s}]")
     return v
 
 

@@ -60,7 +60,8 @@ def granular_demo(out_dir: str | Path = "out/demo", n_side: int = 12, duration: 
     fn = np.zeros(world.n)
     np.add.at(fn, c.pairs[:, 0], c.normal_forces)
     np.add.at(fn, c.pairs[:, 1], c.normal_forces)
-    pc = PatchCollection([Circle(p, rr) for p, rr in zip(x, world.radii)], cmap="viridis")
+    circles = [Circle(p, rr) for p, rr in zip(x, world.radii, strict=True)]
+    pc = PatchCollection(circles, cmap="viridis")
     pc.set_array(fn)
     ax.add_collection(pc)
     ax.set_xlim(-r, width + r)

@@ -66,14 +66,22 @@ class World:
             inertia ``m r^2 / 2`` instead of spheres.
         dt_safety: fraction of the critical time step that ``dt`` may reach, in (0, 1].
         sort: reorder particles by cell at each rebuild (faster for large systems).
+        max_speed: a particle faster than this (m/s) counts as a diverged simulation
+            (:class:`SimulationError`); default: only non-finite values do.
+        parallel: use the multi-core kernels (``prange``; bit-identical results for any
+            thread count). ``None`` chooses them when Numba has more than one thread and
+            there are at least ``PARALLEL_MIN_PARTICLES`` particles.
     """
+
+    PARALLEL_MIN_PARTICLES = 2000
 
     def __init__(self, dim: int = 3, dt: float = 1e-5, gravity: Sequence[float] | None = None,
                  contact: ContactModel | None = None, integrator: str = "euler",
                  skin: float | None = None,
                  periodic: Sequence[tuple[float, float] | None] | None = None,
                  thickness: float | None = None, dt_safety: float = 0.5,
-                 sort: bool = True) -> None:
+                 sort: bool = True, parallel: bool | None = None,
+                 max_speed: float | None = None) -> None:
         self._dim = check_int("dim", dim, 2, 3)
         self._dt = check_real("dt", dt, 0.0, None, lo_open=True)
         if gravity is None:
@@ -91,6 +99,8 @@ class World:
                                                               lo_open=True)
         self._dt_safety = check_real("dt_safety", dt_safety, 0.0, 1.0, lo_open=True)
         self._sort = bool(sort)
+        self._parallel = None if parallel is None else bool(parallel)
+        self.max_speed = max_speed
         if thickness is not None:
             if self._dim != 2:
                 raise ValueError(f"thickness={thickness!r} is only valid for dim=2")
@@ -138,6 +148,17 @@ class World:
         self._hist = np.zeros((0, 3))
         self._rhist = np.zeros((0, 3))
         self._excl = np.zeros((0, 2), dtype=np.int64)
+        # bonded tables (user indices); see kernels/bonded.py
+        self._bidx = np.zeros((0, 2), dtype=np.int64)
+        self._bpar = np.zeros((0, 3))
+        self._tidx = np.zeros((0, 3), dtype=np.int64)
+        self._tpar = np.zeros((0, 5))
+        self._pidx = np.zeros((0, 2), dtype=np.int64)
+        self._pdepth = np.zeros(0)
+        self._tnode = np.zeros(0, dtype=np.int64)
+        self._tanchor = np.zeros((0, 3))
+        self._ttension = np.zeros(0)
+        self._bscal = np.zeros(2)  # pressure (Pa), background damping rate (1/s)
         self._need_rebuild = True
         self._have_forces = False
         self._inv_cache: np.ndarray | None = None
@@ -204,6 +225,29 @@ class World:
         if self._skin_arg is not None:
             return self._skin_arg
         return 0.5 * float(self._rad.max()) if self.n else 1e-3
+
+    @property
+    def parallel(self) -> bool:
+        """Whether stepping uses the multi-core kernels."""
+        if self._parallel is not None:
+            return self._parallel
+        import numba
+
+        return numba.get_num_threads() > 1 and self.n >= self.PARALLEL_MIN_PARTICLES
+
+    @parallel.setter
+    def parallel(self, value: bool | None) -> None:
+        self._parallel = None if value is None else bool(value)
+
+    @property
+    def max_speed(self) -> float | None:
+        """Speed (m/s) above which stepping reports divergence, or None."""
+        return self._max_speed
+
+    @max_speed.setter
+    def max_speed(self, value: float | None) -> None:
+        self._max_speed = None if value is None else check_real("max_speed", value, 0.0, None,
+                                                                lo_open=True)
 
     @property
     def gravity(self) -> np.ndarray:
@@ -282,7 +326,7 @@ class World:
         bad = ~(np.isfinite(r) & (r > 0))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"radii[{i}]={r[i]!r} is outside the valid range (0, inf)")
+            raise ValueError(f"radii[{i}]={float(r[i])!r} is outside the valid range (0, inf)")
         rho = np.broadcast_to(np.asarray(density, dtype=np.float64), (k,)).copy() \
             if np.ndim(density) == 0 else np.asarray(density, dtype=np.float64)
         if rho.shape != (k,):
@@ -290,7 +334,8 @@ class World:
         bad = ~(np.isfinite(rho) & (rho > 0))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"density[{i}]={rho[i]!r} is outside the valid range (0, inf)")
+            raise ValueError(f"density[{i}]={float(rho[i])!r} is outside the valid range "
+                             "(0, inf)")
         v = np.zeros((k, d)) if velocities is None else as_points("velocities", velocities, d, k)
         w3 = np.zeros((k, 3))
         if angular_velocities is not None:
@@ -301,7 +346,10 @@ class World:
                 w3[:, 2] = wz
             else:
                 w3 = as_points("angular_velocities", angular_velocities, 3, k)
-        fx = np.broadcast_to(np.asarray(fixed, dtype=bool), (k,)).astype(np.uint8)
+        fx = np.asarray(fixed, dtype=bool)
+        if fx.shape not in ((), (k,)):
+            raise ValueError(f"fixed must be a bool or have shape ({k},), got {fx.shape}")
+        fx = np.broadcast_to(fx, (k,)).astype(np.uint8)
 
         if self._thickness is not None:
             m = rho * math.pi * r**2 * self._thickness
@@ -349,7 +397,7 @@ class World:
         nrm = as_vector("normal", normal, d)
         ln = float(np.linalg.norm(nrm))
         if ln == 0.0:
-            raise ValueError("normal must be a non-zero vector")
+            raise ValueError(f"normal={nrm.tolist()} must be a non-zero vector")
         vel = np.zeros(d) if velocity is None else as_vector("velocity", velocity, d)
         p3, n3, v3 = np.zeros(3), np.zeros(3), np.zeros(3)
         p3[:d], n3[:d], v3[:d] = p, nrm / ln, vel
@@ -357,8 +405,9 @@ class World:
         self._wn = np.concatenate([self._wn, n3[None]])
         self._wv = np.concatenate([self._wv, v3[None]])
         n = self.n
-        self._whist = np.concatenate([self._whist.reshape(n, -1, 3), np.zeros((n, 1, 3))], 1)
-        self._wrhist = np.concatenate([self._wrhist.reshape(n, -1, 3), np.zeros((n, 1, 3))], 1)
+        nw = self.n_walls - 1
+        self._whist = np.concatenate([self._whist.reshape(n, nw, 3), np.zeros((n, 1, 3))], 1)
+        self._wrhist = np.concatenate([self._wrhist.reshape(n, nw, 3), np.zeros((n, 1, 3))], 1)
         self._have_forces = False
         return self.n_walls - 1
 
@@ -377,6 +426,192 @@ class World:
             raise ValueError("exclude_pairs: a particle cannot be paired with itself")
         self._excl = np.ascontiguousarray(np.concatenate([self._excl, p]))
         self._need_rebuild = True
+
+    # ------------------------------------------------------------------ bonded interactions
+    def add_bonds(self, pairs, stiffness, damping=0.0, rest_length=None,
+                  exclude_contact: bool = True) -> np.ndarray:
+        """Add Kelvin-Voigt bonds ``F = (k (l - L0) + c dl/dt) e`` between particle pairs.
+
+        Args:
+            pairs: (m, 2) user indices.
+            stiffness: k, N/m (scalar or (m,)).
+            damping: c, N s/m (scalar or (m,)).
+            rest_length: L0, m (default: the current distance).
+            exclude_contact: bonded particles do not also touch by contact.
+        Returns the bond indices.
+        """
+        p = self._pairs("pairs", pairs, 2)
+        m = len(p)
+        k = self._per_item("stiffness", stiffness, m, lo_open=True)
+        c = self._per_item("damping", damping, m)
+        x = self._user(self._x)
+        if rest_length is None:
+            l0 = np.linalg.norm(x[p[:, 1]] - x[p[:, 0]], axis=1)
+        else:
+            l0 = self._per_item("rest_length", rest_length, m, lo_open=True)
+        if (l0 <= 0).any():
+            raise ValueError("add_bonds: bonded particles must not coincide (rest length 0)")
+        b0 = len(self._bidx)
+        self._bidx = np.concatenate([self._bidx, p])
+        self._bpar = np.concatenate([self._bpar, np.stack([k, c, l0], axis=1)])
+        if exclude_contact:
+            self.exclude_pairs(p)
+        self._have_forces = False
+        self._dt_checked = False
+        return np.arange(b0, b0 + m)
+
+    def add_bending(self, triplets, bending_stiffness, rest_curvature=0.0,
+                    clamp_direction=None) -> np.ndarray:
+        """Planar (dim=2) discrete-elastic-rod bending at the middle node of each triplet.
+
+        Energy ``EI (kappa - kappa0)^2 lbar / 2``, ``kappa = 2 tan(phi / 2) / lbar``, with
+        ``phi`` the signed turning angle and ``lbar`` the rest Voronoi length (mean of the
+        two rest edge lengths). A triplet whose first index is -1 clamps node b: the rod's
+        tangent there is held along ``clamp_direction`` and b's Voronoi length is half its
+        edge (b is the rod's end).
+
+        Args:
+            triplets: (m, 3) user indices (a, b, c); a may be -1 for a clamp.
+            bending_stiffness: EI, N m^2 (scalar or (m,)).
+            rest_curvature: kappa0, 1/m (scalar or (m,)).
+        """
+        if self._dim != 2:
+            raise ValueError("add_bending is the planar (dim=2) rod; use dim=2")
+        t = np.asarray(triplets, dtype=np.int64).reshape(-1, 3)
+        if t.size and (t[:, 1:].min() < 0 or t.max() >= self.n or t[:, 0].min() < -1):
+            raise ValueError(f"add_bending: indices must be in [0, {self.n - 1}] (-1 for a "
+                             "clamped first node)")
+        m = len(t)
+        ei = self._per_item("bending_stiffness", bending_stiffness, m, lo_open=True)
+        k0 = self._per_item("rest_curvature", rest_curvature, m, lo=None)
+        x = self._user(self._x)
+        l2 = np.linalg.norm(x[t[:, 2]] - x[t[:, 1]], axis=1)
+        e1 = np.zeros((m, 2))
+        clamp = t[:, 0] < 0
+        if clamp.any():
+            if clamp_direction is None:
+                raise ValueError("add_bending: a triplet with a = -1 needs clamp_direction")
+            dvec = as_vector("clamp_direction", clamp_direction, 2)
+            dvec = dvec / np.linalg.norm(dvec)
+            e1[clamp] = dvec[None, :] * l2[clamp, None]
+        free = ~clamp
+        e1[free] = (x[t[free, 1]] - x[t[free, 0]])[:, :2]
+        l1 = np.linalg.norm(e1, axis=1)
+        # a clamped node is the end of the rod: only the half edge after it is its region
+        lbar = np.where(clamp, 0.5 * l2, 0.5 * (l1 + l2))
+        # kappa0 = 2 tan(phi0 / 2) / lbar
+        tpar = np.stack([ei, lbar, 0.5 * k0 * lbar, e1[:, 0], e1[:, 1]], axis=1)
+        q0 = len(self._tidx)
+        self._tidx = np.concatenate([self._tidx, t])
+        self._tpar = np.concatenate([self._tpar, tpar])
+        self._have_forces = False
+        self._dt_checked = False
+        return np.arange(q0, q0 + m)
+
+    def add_pressure_loop(self, nodes, depth: float = 1.0) -> np.ndarray:
+        """A closed counter-clockwise loop of particles (dim=2) loaded by :attr:`pressure`.
+
+        Each edge of length l carries ``-p depth l n_out``; ``depth`` (m) is the
+        out-of-plane extent. Returns the edge indices.
+        """
+        if self._dim != 2:
+            raise ValueError("add_pressure_loop is planar (dim=2)")
+        nd = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        if len(nd) < 3 or nd.min() < 0 or nd.max() >= self.n:
+            raise ValueError(f"add_pressure_loop: need >= 3 nodes in [0, {self.n - 1}]")
+        depth = check_real("depth", depth, 0.0, None, lo_open=True)
+        edges = np.stack([nd, np.roll(nd, -1)], axis=1)
+        e0 = len(self._pidx)
+        self._pidx = np.concatenate([self._pidx, edges])
+        self._pdepth = np.concatenate([self._pdepth, np.full(len(edges), depth)])
+        self._have_forces = False
+        return np.arange(e0, e0 + len(edges))
+
+    @property
+    def pressure(self) -> float:
+        """Pressure difference on the pressure loops, Pa (positive squeezes)."""
+        return float(self._bscal[0])
+
+    @pressure.setter
+    def pressure(self, value: float) -> None:
+        self._bscal[0] = check_real("pressure", value)
+        self._have_forces = False
+
+    @property
+    def damping_rate(self) -> float:
+        """Background viscous damping rate (force ``-m rate v``), 1/s."""
+        return float(self._bscal[1])
+
+    @damping_rate.setter
+    def damping_rate(self, value: float) -> None:
+        self._bscal[1] = check_real("damping_rate", value, 0.0, None)
+        self._have_forces = False
+
+    def add_tendon(self, node: int, anchor) -> int:
+        """A tendon pulling particle ``node`` toward the fixed point ``anchor`` (m) with the
+        tension set by :meth:`set_tendon_tension`. Returns the tendon index."""
+        node = check_int("node", node, 0, self.n - 1)
+        a = np.zeros(3)
+        a[: self._dim] = as_vector("anchor", anchor, self._dim)
+        self._tnode = np.concatenate([self._tnode, [node]])
+        self._tanchor = np.concatenate([self._tanchor, a[None]])
+        self._ttension = np.concatenate([self._ttension, [0.0]])
+        return len(self._tnode) - 1
+
+    def set_tendon_tension(self, tendon: int, tension: float) -> None:
+        """Set tendon ``tendon``'s tension, N (>= 0)."""
+        tendon = check_int("tendon", tendon, 0, len(self._tnode) - 1)
+        self._ttension[tendon] = check_real("tension", tension, 0.0, None)
+        self._have_forces = False
+
+    def set_mass(self, idx, mass) -> None:
+        """Set the mass (kg) of particles ``idx`` (e.g. a payload lumped on a node); the
+        moment of inertia scales with it."""
+        k = self._index(idx)
+        m = self._per_item("mass", mass, len(k), lo_open=True)
+        ids = self._ids[k]
+        old = self._mass_by_id[ids]
+        self._mass_by_id[ids] = m
+        self._mass[k] = m
+        free = self._fixed[k] == 0
+        self._inv_m[k] = np.where(free, 1.0 / m, 0.0)
+        self._inv_I[k] = np.where(free, self._inv_I[k] * old / m, 0.0)
+        self._dt_checked = False
+
+    def bonded_energy(self) -> dict:
+        """Elastic energy (J) of bonds and bending, and the pressure loops' enclosed area
+        times depth (m^3; the pressure work is ``-p dV``)."""
+        from .kernels.bonded import bend_energy_2d
+
+        x = self._user(self._x)
+        d = np.linalg.norm(x[self._bidx[:, 1]] - x[self._bidx[:, 0]], axis=1)
+        e_bond = float(0.5 * (self._bpar[:, 0] * (d - self._bpar[:, 2]) ** 2).sum())
+        ident = np.arange(self.n, dtype=np.int64)
+        e_bend = float(bend_energy_2d(x, ident, self._tidx, self._tpar)) if len(self._tidx) \
+            else 0.0
+        a, b = x[self._pidx[:, 0]], x[self._pidx[:, 1]]
+        vol = float((0.5 * (a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]) * self._pdepth).sum())
+        return {"bond": e_bond, "bending": e_bend, "pressure_volume": vol}
+
+    def _pairs(self, name: str, pairs, width: int) -> np.ndarray:
+        p = np.asarray(pairs, dtype=np.int64).reshape(-1, width)
+        if p.size and (p.min() < 0 or p.max() >= self.n):
+            raise ValueError(f"{name}: indices must be in [0, {self.n - 1}]")
+        return p
+
+    @staticmethod
+    def _per_item(name: str, value, m: int, lo: float | None = 0.0,
+                  lo_open: bool = False) -> np.ndarray:
+        a = np.asarray(value, dtype=np.float64)
+        a = np.broadcast_to(a, (m,)).copy() if a.ndim == 0 else a.reshape(-1)
+        if a.shape != (m,):
+            raise ValueError(f"{name} must be a scalar or have {m} values, got {a.shape}")
+        for q, val in enumerate(a):
+            if lo is None:
+                check_real(f"{name}[{q}]", val)
+            else:
+                check_real(f"{name}[{q}]", val, lo, None, lo_open=lo_open)
+        return a
 
     def _structure_changed(self) -> None:
         self._need_rebuild = True
@@ -401,7 +636,6 @@ class World:
         """Set the velocities (m/s) of particles ``idx``."""
         k = self._index(idx)
         self._v[k, : self._dim] = as_points("velocities", velocities, self._dim, len(k))
-        self._have_forces = False
 
     def set_angular_velocities(self, idx, omega) -> None:
         """Set angular velocities (rad/s): (k, 3) in 3D, (k,) about z in 2D."""
@@ -413,7 +647,6 @@ class World:
             self._w[k, 2] = wz
         else:
             self._w[k] = as_points("omega", omega, 3, len(k))
-        self._have_forces = False
 
     def set_external_force(self, idx, force) -> None:
         """Set a constant external force (N) on particles ``idx`` (replaces the previous)."""
@@ -421,8 +654,10 @@ class World:
         f = np.asarray(force, dtype=np.float64)
         if f.shape == (self._dim,):
             f = np.broadcast_to(f, (len(k), self._dim))
-        self._fext[k, : self._dim] = as_points("force", f, self._dim, len(k))
-        self._have_forces = False
+        new = as_points("force", f, self._dim, len(k))
+        # the stored force (used by Verlet's first half kick) includes the external force
+        self._f[k, : self._dim] += new - self._fext[k, : self._dim]
+        self._fext[k, : self._dim] = new
 
     def set_fixed(self, idx, fixed: bool = True) -> None:
         """Fix (or free) particles ``idx``; fixed ones move only with their velocity."""
@@ -435,7 +670,6 @@ class World:
         self._inv_m[k] = 0.0 if fixed else 1.0 / m
         self._inv_I[k] = 0.0 if fixed else 1.0 / inertia
         self._dt_checked = False
-        self._have_forces = False
 
     # ------------------------------------------------------------------ time step
     @property
@@ -457,7 +691,8 @@ class World:
             g = c.shear_modulus
             return float(np.min(math.pi * r * np.sqrt(rho / g))
                          / (0.1631 * c.poisson_ratio + 0.8766))
-        m_star = 0.5 * float(self._mass[free].min())
+        # _mass is not permuted by the cell sort: take masses by id (internal order)
+        m_star = 0.5 * float(self._mass_by_id[self._ids][free].min())
         rot = 3.0 if self._thickness is not None else 3.5
         k = max(c.stiffness, c.kt * rot)
         omega = math.sqrt(k / m_star)
@@ -507,7 +742,10 @@ class World:
             self._ids, whist2, wrhist2, self._start, self._nbr, self._hist, self._rhist,
             self.skin, self._period, self._box_lo, self._sort, self._excl,
             max(4 * n_p, 64), self._wp, self._wn, self._wv, whist3, wrhist3, self._cp,
-            self._wcp, self._need_rebuild, self._have_forces)
+            self._wcp, self._need_rebuild, self._have_forces, self.parallel,
+            (self._bidx, self._bpar, self._tidx, self._tpar, self._pidx, self._pdepth,
+             self._tnode, self._tanchor, self._ttension), self._bscal,
+            np.inf if self._max_speed is None else self._max_speed**2)
         self._start, self._nbr, self._hist, self._rhist = start, nbr, hist, rhist
         self._need_rebuild = bool(need)
         self._have_forces = True
@@ -519,8 +757,10 @@ class World:
         if status == _ik.NONFINITE:
             self._have_forces = False
             uid = int(self._ids[bad])
+            what = "became non-finite" if self._max_speed is None else \
+                f"became non-finite or faster than max_speed={self._max_speed:g} m/s"
             raise SimulationError(
-                f"simulation diverged: particle {uid} became non-finite at step "
+                f"simulation diverged: particle {uid} {what} at step "
                 f"{self._steps} (t = {self._time:.6g} s); reduce dt (now {self._dt:g} s, "
                 f"stable bound {self.stable_dt:.4g} s) or check the loads",
                 step=self._steps, particle=uid)
@@ -534,7 +774,7 @@ class World:
     def kinetic_energy(self) -> float:
         """Translational plus rotational kinetic energy of free particles, J."""
         free = self._fixed == 0
-        m = self._mass[free]
+        m = self._mass_by_id[self._ids][free]  # internal order (_mass is not sorted)
         v2 = (self._v[free] ** 2).sum(axis=1)
         inertia = np.where(self._inv_I[free] > 0, 1.0 / np.where(self._inv_I[free] > 0,
                                                                  self._inv_I[free], 1.0), 0.0)
@@ -605,12 +845,14 @@ class World:
     def momentum(self) -> np.ndarray:
         """Total linear momentum of free particles, kg m/s."""
         free = self._fixed == 0
-        return (self._mass[free, None] * self._v[free]).sum(axis=0)[: self._dim]
+        m = self._mass_by_id[self._ids][free]  # internal order (_mass is not sorted)
+        return (m[:, None] * self._v[free]).sum(axis=0)[: self._dim]
 
     # ------------------------------------------------------------------ state
     _STATE = ("_x", "_v", "_w", "_f", "_t", "_fext", "_xref", "_rad", "_inv_m", "_inv_I",
               "_mass", "_fixed", "_ids", "_wp", "_wn", "_wv", "_whist", "_wrhist", "_start",
-              "_nbr", "_hist", "_rhist", "_excl", "_mass_by_id", "_rho_by_id")
+              "_nbr", "_hist", "_rhist", "_excl", "_mass_by_id", "_rho_by_id", "_bidx", "_bpar",
+              "_tidx", "_tpar", "_pidx", "_pdepth", "_tnode", "_tanchor", "_ttension", "_bscal")
 
     def get_state(self) -> dict:
         """A deep copy of the full dynamic state (restoring it replays bit for bit)."""

@@ -167,7 +167,9 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
             dx, dy, dz, d2 = pair_geometry(x, i, j, period)
             rj = rad[j]
             rs = ri + rj
-            if d2 >= rs * rs:
+            # two fixed (infinite-mass) particles exert no force on each other; skipping them
+            # also avoids m_eff = 1 / 0
+            if d2 >= rs * rs or inv_m[i] + inv_m[j] == 0.0:
                 hist[k, 0] = 0.0
                 hist[k, 1] = 0.0
                 hist[k, 2] = 0.0
@@ -216,26 +218,20 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
             f[j, 0] += fx
             f[j, 1] += fy
             f[j, 2] += fz
-            # n x ft
+            # n x ft; torque on i: g - ci n x ft, on j: -g - cj n x ft
             cx = ny * ftz - nz * fty
             cy = nz * ftx - nx * ftz
             cz = nx * fty - ny * ftx
-            txi -= ci * cx
-            tyi -= ci * cy
-            tzi -= ci * cz
-            t[j, 0] -= cj * cx
-            t[j, 1] -= cj * cy
-            t[j, 2] -= cj * cz
+            txi += g0 - ci * cx
+            tyi += g1 - ci * cy
+            tzi += g2 - ci * cz
+            t[j, 0] += -cj * cx - g0
+            t[j, 1] += -cj * cy - g1
+            t[j, 2] += -cj * cz - g2
             if rolling:
                 rhist[k, 0] = g0
                 rhist[k, 1] = g1
                 rhist[k, 2] = g2
-                txi += g0
-                tyi += g1
-                tzi += g2
-                t[j, 0] -= g0
-                t[j, 1] -= g1
-                t[j, 2] -= g2
         f[i, 0] += fxi
         f[i, 1] += fyi
         f[i, 2] += fzi
@@ -329,7 +325,7 @@ def pair_report(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, ou
             j = nbr[k]
             dx, dy, dz, d2 = pair_geometry(x, i, j, period)
             rs = rad[i] + rad[j]
-            if d2 >= rs * rs:
+            if d2 >= rs * rs or inv_m[i] + inv_m[j] == 0.0:  # not touching, or both fixed
                 continue
             d = math.sqrt(d2)
             nx = dx / d

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .bonded import bonded_forces, user_to_internal
 from .contact import pair_forces, wall_forces
 from .neighbor import (
     build_pairs,
@@ -20,6 +21,7 @@ from .neighbor import (
     transfer_history,
     wrap_periodic,
 )
+from .parallel import compute_forces_par, drift_par, kick_par, reverse_index
 
 EULER, VERLET = 0, 1
 OK, NONFINITE = 0, 2
@@ -143,8 +145,12 @@ def compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhi
 
 
 @njit(cache=True)
-def kick(v, w, f, t, inv_m, inv_I, fixed, g, h, dim2):
-    """v += h (f/m + g), w += h t/I for free particles; returns first non-finite index or -1."""
+def kick(v, w, f, t, inv_m, inv_I, fixed, g, h, dim2, vmax2):
+    """v += h (f/m + g), w += h t/I for free particles.
+
+    Returns the first particle whose state is non-finite or whose speed squared exceeds
+    ``vmax2`` (a diverging simulation), or -1.
+    """
     n = v.shape[0]
     bad = -1
     for i in range(n):
@@ -163,7 +169,8 @@ def kick(v, w, f, t, inv_m, inv_I, fixed, g, h, dim2):
             w[i, 1] += h * t[i, 1] * ii
             w[i, 2] += h * t[i, 2] * ii
             s = v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2]
-        if bad < 0 and not (abs(s) < 1e300):
+        vv = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+        if bad < 0 and not (abs(s) < 1e300 and vv <= vmax2):
             bad = i
     return bad
 
@@ -192,16 +199,56 @@ def drift(x, v, xref, h, half_skin2, dim2):
 
 
 @njit(cache=True)
+def _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
+            period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows):
+    if parallel:
+        compute_forces_par(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
+                           period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf,
+                           rows)
+    else:
+        compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
+                       period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt)
+
+
+@njit(cache=True)
+def _kick(parallel, v, w, f, t, inv_m, inv_I, fixed, g, h, dim2, vmax2):
+    if parallel:
+        return kick_par(v, w, f, t, inv_m, inv_I, fixed, g, h, dim2, vmax2)
+    return kick(v, w, f, t, inv_m, inv_I, fixed, g, h, dim2, vmax2)
+
+
+@njit(cache=True)
+def _drift(parallel, x, v, xref, h, half_skin2, dim2):
+    if parallel:
+        return drift_par(x, v, xref, h, half_skin2, dim2)
+    return drift(x, v, xref, h, half_skin2, dim2)
+
+
+@njit(cache=True)
+def _aux(parallel, start, nbr, n):
+    """Reverse index and scratch for the parallel force kernel (empty when serial)."""
+    if parallel:
+        rstart, rk = reverse_index(start, nbr, n)
+        return rstart, rk, np.empty((nbr.shape[0], 6)), np.empty((n, 6))
+    return (np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64), np.empty((0, 6)),
+            np.empty((0, 6)))
+
+
+@njit(cache=True)
 def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, inv_m, inv_I,
              fixed, ids, whist, wrhist, start, nbr, hist, rhist, skin, period, box_lo, sort,
              excl, max_cells, wp, wn, wv, whist3, wrhist3, cp, wcp, need_rebuild,
-             have_forces):
+             have_forces, parallel, bonded, bscal, vmax2):
     """Advance ``nsteps`` steps.
 
     Returns (status, steps done, internal index of the first non-finite particle or -1,
     number of rebuilds, need_rebuild, start, nbr, hist, rhist). ``whist``/``wrhist`` are
     (n, 3 n_walls) views of the (n, n_walls, 3) wall histories ``whist3``/``wrhist3``.
+    ``bonded``/``bscal`` are the bonded tables (see :func:`bonded.bonded_forces`).
     """
+    has_bonded = bscal[1] > 0.0
+    has_bonded = has_bonded or bonded[0].shape[0] > 0 or bonded[2].shape[0] > 0 \
+        or bonded[4].shape[0] > 0 or bonded[6].shape[0] > 0
     half_skin2 = 0.25 * skin * skin
     nreb = 0
     bad = -1
@@ -211,13 +258,27 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                                           period, box_lo, dim2, sort, excl, max_cells)
         nreb += 1
         need_rebuild = False
+    rstart, rk, pf, rows = _aux(parallel, start, nbr, x.shape[0])
+    inv = user_to_internal(ids)
     if integrator == VERLET and not have_forces:
-        compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-                       period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt)
+        # evaluate the forces of the current state without advancing the contact history
+        # (the first in-loop evaluation advances it)
+        h0 = hist.copy()
+        r0 = rhist.copy()
+        wh0 = whist3.copy()
+        wr0 = wrhist3.copy()
+        _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
+                period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows)
+        hist[:] = h0
+        rhist[:] = r0
+        whist3[:] = wh0
+        wrhist3[:] = wr0
+        if has_bonded:
+            bonded_forces(x, v, f, inv_m, fixed, inv, bonded, bscal)
     for step in range(nsteps):
         if integrator == VERLET:
-            bad = kick(v, w, f, t, inv_m, inv_I, fixed, g, 0.5 * dt, dim2)
-            far, bad2 = drift(x, v, xref, dt, half_skin2, dim2)
+            bad = _kick(parallel, v, w, f, t, inv_m, inv_I, fixed, g, 0.5 * dt, dim2, vmax2)
+            far, bad2 = _drift(parallel, x, v, xref, dt, half_skin2, dim2)
             if bad2 >= 0:
                 bad = bad2
             if bad >= 0:
@@ -230,16 +291,22 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                     x, v, w, f, t, fext, xref, rad, inv_m, inv_I, fixed, ids, whist, wrhist,
                     start, nbr, hist, rhist, skin, period, box_lo, dim2, sort, excl, max_cells)
                 nreb += 1
-            compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-                           period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt)
-            bad = kick(v, w, f, t, inv_m, inv_I, fixed, g, 0.5 * dt, dim2)
+                rstart, rk, pf, rows = _aux(parallel, start, nbr, x.shape[0])
+                inv = user_to_internal(ids)
+            _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
+                    period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows)
+            if has_bonded:
+                bonded_forces(x, v, f, inv_m, fixed, inv, bonded, bscal)
+            bad = _kick(parallel, v, w, f, t, inv_m, inv_I, fixed, g, 0.5 * dt, dim2, vmax2)
             if bad >= 0:
                 return NONFINITE, step, bad, nreb, need_rebuild, start, nbr, hist, rhist
         else:
-            compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-                           period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt)
-            bad = kick(v, w, f, t, inv_m, inv_I, fixed, g, dt, dim2)
-            far, bad2 = drift(x, v, xref, dt, half_skin2, dim2)
+            _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
+                    period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows)
+            if has_bonded:
+                bonded_forces(x, v, f, inv_m, fixed, inv, bonded, bscal)
+            bad = _kick(parallel, v, w, f, t, inv_m, inv_I, fixed, g, dt, dim2, vmax2)
+            far, bad2 = _drift(parallel, x, v, xref, dt, half_skin2, dim2)
             if bad2 >= 0 and bad < 0:
                 bad = bad2
             if bad >= 0:
@@ -254,6 +321,8 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                         wrhist, start, nbr, hist, rhist, skin, period, box_lo, dim2, sort,
                         excl, max_cells)
                     nreb += 1
+                    rstart, rk, pf, rows = _aux(parallel, start, nbr, x.shape[0])
+                    inv = user_to_internal(ids)
                 else:
                     need_rebuild = True
     return OK, nsteps, bad, nreb, need_rebuild, start, nbr, hist, rhist

@@ -36,32 +36,40 @@ def grid_shape(x, rmax, skin, period, box_lo, dim2, max_cells):
             mx = -np.inf
             for i in range(n):
                 xa = x[i, a]
+                if not math.isfinite(xa):
+                    continue
                 if xa < mn:
                     mn = xa
                 if xa > mx:
                     mx = xa
-            if n == 0:
+            if mn > mx:  # no (finite) particles
                 mn = 0.0
                 mx = 0.0
             lo[a] = mn
             span[a] = mx - mn
+    # count cells in floating point: int(span / cs) and the product of the counts can
+    # overflow int64 when particles are far apart (e.g. one flew away)
     while True:
-        total = 1
+        total = 1.0
         for a in range(3):
-            if dim2 and a == 2:
-                counts[a] = 1
-                edge[a] = 1.0
-            elif period[a] > 0.0:
-                c = int(span[a] / cs)
-                counts[a] = max(c, 1)
-                edge[a] = span[a] / counts[a]
-            else:
-                counts[a] = int(span[a] / cs) + 1
-                edge[a] = cs
-            total *= counts[a]
+            if not (dim2 and a == 2):
+                if period[a] > 0.0:
+                    total *= max(np.floor(span[a] / cs), 1.0)
+                else:
+                    total *= np.floor(span[a] / cs) + 1.0
         if total <= max_cells:
             break
         cs *= 1.26
+    for a in range(3):
+        if dim2 and a == 2:
+            counts[a] = 1
+            edge[a] = 1.0
+        elif period[a] > 0.0:
+            counts[a] = max(int(span[a] / cs), 1)
+            edge[a] = span[a] / counts[a]
+        else:
+            counts[a] = int(span[a] / cs) + 1
+            edge[a] = cs
     return lo, edge, counts
 
 

@@ -1,0 +1,655 @@
+"""Packing generation: the jamming point of soft spheres, and random overlap-free packings.
+
+:func:`jamming_point` follows O'Hern, Silbert, Liu & Nagel, PRE 68, 011306 (2003):
+frictionless discs/spheres with the harmonic repulsion ``V = eps/2 (1 - r_ij/sigma_ij)^2``
+(``r_ij < sigma_ij``) in a periodic box start from random positions (an infinitely fast
+quench) and are energy-minimised (FIRE); the packing fraction is then stepped up when the
+minimised energy per particle is below ``energy_tol`` and down when it is above, the step
+halving at every reversal, until the step is below ``tol``. The result is the jammed state
+just above the transition.
+
+:func:`random_packing` fills a :class:`Region` with non-overlapping particles at a given
+packing fraction below jamming: random centres, then the same minimiser with the radii
+inflated by a small clearance until no inflated pair overlaps (inflate-and-relax).
+
+Regions expose a signed-distance function and a wall code for the kernels, so new shapes
+(e.g. an annular sleeve) only need a subclass and a kernel branch.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._checks import as_points, check_int, check_real
+from .kernels import packing as _pk
+
+__all__ = [
+    "Bidisperse",
+    "Box",
+    "FireSettings",
+    "JammingResult",
+    "PackingError",
+    "PackingResult",
+    "Region",
+    "jamming_point",
+    "random_packing",
+    "remove_rattlers",
+]
+
+
+class PackingError(RuntimeError):
+    """The minimiser could not reach the requested state (e.g. a fraction above jamming)."""
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.flags.writeable = False
+    return a
+
+
+def _ball_volume(r: np.ndarray, dim: int) -> np.ndarray:
+    return math.pi * r**2 if dim == 2 else (4.0 / 3.0) * math.pi * r**3
+
+
+# ---------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class FireSettings:
+    """FIRE 2.0 minimiser settings (reduced units: lengths in smallest particle diameters,
+    energies in eps, unit masses; no pair is stiffer than 1).
+
+    Attributes:
+        dt_max: largest time step (Euler is unstable above ~2 / sqrt(2 z_max) ~ 0.5).
+        dt_start: initial time step.
+        dt_min: smallest time step after uphill restarts.
+        n_delay: steps without time-step changes at the start and after a restart.
+        ftol: absolute net-force tolerance of a converged (force-balanced) minimum.
+        rtol: the same relative to the typical contact force sqrt(2 E / n).
+        max_iter: iteration budget of one minimisation.
+        skin: Verlet skin (in smallest diameters).
+    """
+
+    dt_max: float = 0.3
+    dt_start: float = 0.05
+    dt_min: float = 1e-4
+    n_delay: int = 5
+    ftol: float = 1e-14
+    rtol: float = 1e-6
+    max_iter: int = 200_000
+    skin: float = 0.3
+
+    def __post_init__(self) -> None:
+        check_real("FireSettings.dt_max", self.dt_max, 0.0, 2.0, lo_open=True)
+        check_real("FireSettings.dt_start", self.dt_start, 0.0, self.dt_max, lo_open=True)
+        check_real("FireSettings.dt_min", self.dt_min, 0.0, self.dt_start, lo_open=True)
+        check_int("FireSettings.n_delay", self.n_delay, 0, None)
+        check_real("FireSettings.ftol", self.ftol, 0.0, None)
+        check_real("FireSettings.rtol", self.rtol, 0.0, 1.0)
+        check_int("FireSettings.max_iter", self.max_iter, 1, None)
+        check_real("FireSettings.skin", self.skin, 0.0, 2.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Bidisperse:
+    """Two sizes: a fraction ``fraction_small`` (by number, exactly rounded) of radius
+    ``radius`` and the rest of radius ``size_ratio * radius``, in random order.
+
+    Call it as ``dist(rng, n)`` to draw ``n`` radii (the ``radii`` argument of
+    :func:`random_packing` accepts it).
+    """
+
+    radius: float = 0.5
+    size_ratio: float = 1.4
+    fraction_small: float = 0.5
+
+    def __post_init__(self) -> None:
+        check_real("Bidisperse.radius", self.radius, 0.0, None, lo_open=True)
+        check_real("Bidisperse.size_ratio", self.size_ratio, 1.0, 100.0)
+        check_real("Bidisperse.fraction_small", self.fraction_small, 0.0, 1.0)
+
+    def __call__(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        n_small = int(round(self.fraction_small * n))
+        r = np.full(n, self.radius * self.size_ratio)
+        r[:n_small] = self.radius
+        return rng.permutation(r)
+
+
+# ---------------------------------------------------------------------------- regions
+class Region(ABC):
+    """A container for particles: a bounding box ``[lo, hi]`` (periodic on some axes) plus
+    hard walls described by a signed distance (negative inside, distance to the nearest
+    wall). Subclasses give the volume, uniform sampling of centres and the kernel's wall
+    code and parameters (``jamgym.kernels.packing.wall_forces``)."""
+
+    @property
+    @abstractmethod
+    def dim(self) -> int:
+        """Spatial dimension."""
+
+    @property
+    @abstractmethod
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the bounding box; on periodic axes these are the period bounds."""
+
+    @property
+    @abstractmethod
+    def periodic(self) -> tuple[bool, ...]:
+        """Per axis, whether it is periodic."""
+
+    @property
+    @abstractmethod
+    def volume(self) -> float:
+        """Volume (area in 2D) available to the particles' material."""
+
+    @abstractmethod
+    def signed_distance(self, points) -> np.ndarray:
+        """Signed distance of each point to the walls (< 0 inside; -inf without walls)."""
+
+    @abstractmethod
+    def sample(self, rng: np.random.Generator, radii: np.ndarray) -> np.ndarray:
+        """Uniform random centres, each at least its radius away from every wall."""
+
+    @abstractmethod
+    def wall_code(self) -> tuple[int, np.ndarray]:
+        """(code, flat float64 parameters) for the wall kernel, in the region's units."""
+
+    def wall_overlaps(self, positions, radii) -> np.ndarray:
+        """Overlap of each particle with the walls, ``r_i + sdf(x_i)`` (> 0 overlapping)."""
+        return np.asarray(radii, dtype=np.float64) + self.signed_distance(positions)
+
+
+@dataclass(frozen=True)
+class Box(Region):
+    """Axis-aligned box ``[lo, hi]`` in 2D or 3D; each axis is periodic or bounded by two
+    hard plane walls (``periodic``: one bool for all axes or one per axis).
+
+    ``Box((0, 0), (L, L), periodic=True)`` is a periodic square; ``Box((0,) * 3, (a, b, c))``
+    a closed box.
+    """
+
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+    periodic_axes: bool | tuple[bool, ...] = field(default=False)
+
+    def __init__(self, lo: Sequence[float], hi: Sequence[float],
+                 periodic: bool | Sequence[bool] = False) -> None:
+        lo_t = tuple(float(v) for v in np.atleast_1d(np.asarray(lo, dtype=np.float64)))
+        hi_t = tuple(float(v) for v in np.atleast_1d(np.asarray(hi, dtype=np.float64)))
+        d = len(lo_t)
+        if d not in (2, 3):
+            raise ValueError(f"Box.lo must have 2 or 3 components, got {len(lo_t)}")
+        if len(hi_t) != d:
+            raise ValueError(f"Box.hi must have {d} components like Box.lo, got {len(hi_t)}")
+        for a in range(d):
+            check_real(f"Box.lo[{a}]", lo_t[a])
+            check_real(f"Box.hi[{a}]", hi_t[a], lo_t[a], None, lo_open=True)
+        if isinstance(periodic, (bool, np.bool_)):
+            per = (bool(periodic),) * d
+        else:
+            per = tuple(bool(p) for p in periodic)
+            if len(per) != d:
+                raise ValueError(f"Box.periodic must be a bool or have {d} entries, "
+                                 f"got {len(per)}")
+        object.__setattr__(self, "lo", lo_t)
+        object.__setattr__(self, "hi", hi_t)
+        object.__setattr__(self, "periodic_axes", per)
+
+    @property
+    def dim(self) -> int:
+        return len(self.lo)
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.lo), np.array(self.hi)
+
+    @property
+    def periodic(self) -> tuple[bool, ...]:
+        return self.periodic_axes  # type: ignore[return-value]
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Edge lengths hi - lo."""
+        return np.array(self.hi) - np.array(self.lo)
+
+    @property
+    def volume(self) -> float:
+        return float(np.prod(self.lengths))
+
+    def signed_distance(self, points) -> np.ndarray:
+        x = as_points("points", points, self.dim)
+        walls = [a for a in range(self.dim) if not self.periodic[a]]
+        if not walls:
+            return np.full(x.shape[0], -np.inf)
+        lo, hi = self.bounds
+        c = 0.5 * (lo + hi)[walls]
+        h = 0.5 * (hi - lo)[walls]
+        q = np.abs(x[:, walls] - c) - h
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        return outside + np.minimum(q.max(axis=1), 0.0)
+
+    def sample(self, rng: np.random.Generator, radii: np.ndarray) -> np.ndarray:
+        r = np.asarray(radii, dtype=np.float64)
+        lo, hi = self.bounds
+        x = np.empty((r.shape[0], self.dim))
+        for a in range(self.dim):
+            if self.periodic[a]:
+                x[:, a] = rng.uniform(lo[a], hi[a], r.shape[0])
+            else:
+                room = hi[a] - lo[a] - 2.0 * r
+                if (room < 0).any():
+                    raise ValueError(f"Box is {hi[a] - lo[a]:g} wide on axis {a}, narrower "
+                                     f"than a particle diameter {2 * r.max():g}")
+                x[:, a] = lo[a] + r + room * rng.random(r.shape[0])
+        return x
+
+    def wall_code(self) -> tuple[int, np.ndarray]:
+        wp = np.zeros(9)
+        lo, hi = self.bounds
+        wp[: self.dim] = lo
+        wp[3: 3 + self.dim] = hi
+        for a in range(self.dim):
+            wp[6 + a] = 0.0 if self.periodic[a] else 1.0
+        code = _pk.WALLS_NONE if all(self.periodic) else _pk.WALLS_BOX
+        return code, wp
+
+
+# ---------------------------------------------------------------------------- internals
+class _System:
+    """Reduced-unit state (lengths / ``unit``) handed to the kernels."""
+
+    def __init__(self, region: Region, radii: np.ndarray, unit: float) -> None:
+        self.dim = region.dim
+        self.unit = unit
+        lo, hi = region.bounds
+        self.lo = np.zeros(3)
+        self.hi = np.zeros(3)
+        self.lo[: self.dim] = lo / unit
+        self.hi[: self.dim] = hi / unit
+        self.period = np.zeros(3)
+        for a in range(self.dim):
+            if region.periodic[a]:
+                self.period[a] = self.hi[a] - self.lo[a]
+        code, wp = region.wall_code()
+        self.code = code
+        self.wp = wp / unit
+        self.wp[6:] = wp[6:]
+        self.rad = np.ascontiguousarray(radii / unit)
+        per = self.period[self.period > 0]
+        if per.size and per.min() <= 4.0 * self.rad.max():
+            raise ValueError(f"a periodic length of the region ({per.min() * unit:g}) must "
+                             f"exceed two largest diameters ({4 * self.rad.max() * unit:g})")
+
+    def minimize(self, x3: np.ndarray, fire: FireSettings, energy_stop: float,
+                 overlap_stop: float, rad: np.ndarray | None = None):
+        r = self.rad if rad is None else rad
+        return _pk.fire_minimize(x3, r, self.lo, self.hi, self.period, self.code, self.wp,
+                                 fire.skin, fire.dt_start, fire.dt_max, fire.dt_min,
+                                 energy_stop, overlap_stop, fire.ftol, fire.rtol,
+                                 fire.max_iter, fire.n_delay)
+
+    def contacts(self, x3: np.ndarray, rad: np.ndarray | None = None):
+        r = self.rad if rad is None else rad
+        return _pk.contacts(x3, r, self.lo, self.hi, self.period, self.code, self.wp)
+
+
+def remove_rattlers(pairs: np.ndarray, n: int, dim: int,
+                    wall_contacts: np.ndarray | None = None) -> np.ndarray:
+    """Boolean mask of the non-rattlers: particles are removed recursively while they have
+    fewer than ``dim + 1`` contacts (walls counted) with the remaining ones."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    keep = np.ones(n, dtype=bool)
+    extra = np.zeros(n, dtype=np.int64) if wall_contacts is None else wall_contacts
+    while True:
+        live = keep[pairs[:, 0]] & keep[pairs[:, 1]]
+        p = pairs[live]
+        z = np.bincount(p.ravel(), minlength=n) + extra
+        drop = keep & (z < dim + 1)
+        if not drop.any():
+            return keep
+        keep &= ~drop
+
+
+def _progress(progress: bool, desc: str):
+    if not progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(desc=desc, unit="min", leave=False)
+
+
+# ---------------------------------------------------------------------------- jamming
+@dataclass(frozen=True)
+class JammingResult:
+    """The jammed state found by :func:`jamming_point` (lengths in units of the small
+    particle diameter, energies in eps).
+
+    Attributes:
+        phi_j: packing fraction of the returned jammed state (the upper end of the final
+            bracket; within ``tol`` of the transition for this configuration).
+        phi_unjammed: the nearest packing fraction below it whose minimum had zero energy.
+        positions: (n, dim) centres in ``[0, box)``.
+        radii: (n,) radii (0.5 small, 0.5 size_ratio large).
+        box: (dim,) periodic box lengths.
+        energy: minimised energy per particle at ``phi_j`` (> energy_tol).
+        pressure: virial pressure at ``phi_j``, eps / sigma_small^dim.
+        z: mean contacts per particle with rattlers removed (isostatic value 2 dim).
+        n_rattlers: number of rattlers (fewer than dim + 1 contacts, recursively).
+        contacts: (m, 2) touching pairs at ``phi_j``.
+        iterations: total FIRE iterations.
+        minimizations: number of minimisations (compress/decompress steps).
+        marginal: minimisations that were still relaxing after ``fire.max_iter`` iterations
+            with ``energy_tol < E/n <= max(energy_tol, 1e-3 tol^2)`` (critical slowing
+            down right at the transition) and were counted as unjammed.
+    """
+
+    phi_j: float
+    phi_unjammed: float
+    positions: np.ndarray
+    radii: np.ndarray
+    box: np.ndarray
+    energy: float
+    pressure: float
+    z: float
+    n_rattlers: int
+    contacts: np.ndarray
+    iterations: int
+    minimizations: int
+    marginal: int
+
+
+def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small: float = 0.5,
+                  seed: int = 0, tol: float = 1e-4, phi_start: float | None = None,
+                  dphi: float = 1e-2, energy_tol: float = 1e-16,
+                  fire: FireSettings | None = None, max_minimizations: int = 500,
+                  progress: bool = False) -> JammingResult:
+    """Find the jamming packing fraction of frictionless harmonic soft discs/spheres.
+
+    O'Hern et al. (2003) protocol: ``n`` particles (a number fraction ``fraction_small`` of
+    diameter 1, the rest of diameter ``size_ratio``) at random positions in a periodic box
+    at ``phi_start`` (default 0.80 in 2D, 0.60 in 3D) are relaxed by FIRE; then the box is
+    rescaled affinely, compressing by ``dphi`` while the minimised energy per particle is
+    <= ``energy_tol`` and decompressing while it is above, halving ``dphi`` at every
+    reversal, until a compression by at most ``tol`` turns an unjammed minimum into a
+    jammed one: ``phi_unjammed < phi_J <= phi_j`` with ``phi_j - phi_unjammed <= tol`` (for
+    this configuration's history).
+
+    Args:
+        n: number of particles (>= 8).
+        dim: 2 or 3.
+        size_ratio: large/small diameter ratio (>= 1; 1 is monodisperse).
+        fraction_small: number fraction of small particles in [0, 1].
+        seed: seed of the random initial positions (and the size order).
+        tol: resolution in packing fraction, in (0, 0.05].
+        phi_start: packing fraction of the random initial state.
+        dphi: initial compression step, in [tol, 0.1].
+        energy_tol: energy per particle (eps) below which a minimum counts as unjammed.
+        fire: minimiser settings.
+        max_minimizations: budget of compress/decompress steps.
+        progress: show a tqdm progress bar.
+
+    A minimisation ends at zero energy (E/n <= ``energy_tol``: unjammed) or at force balance
+    (jammed if E/n > ``energy_tol``). One still relaxing after ``fire.max_iter`` iterations
+    with E/n <= max(energy_tol, 1e-3 tol^2) is marginal and counted unjammed (see
+    :attr:`JammingResult.marginal`); the returned state is always a force-balanced minimum.
+
+    Raises:
+        PackingError: if a minimisation neither reaches zero energy nor force balance (and
+            is not marginal), or no bracket is found within ``max_minimizations``.
+    """
+    n = check_int("n", n, 8, None)
+    dim = check_int("dim", dim, 2, 3)
+    size_ratio = check_real("size_ratio", size_ratio, 1.0, 100.0)
+    fraction_small = check_real("fraction_small", fraction_small, 0.0, 1.0)
+    seed = check_int("seed", seed, 0, None)
+    tol = check_real("tol", tol, 0.0, 0.05, lo_open=True)
+    if phi_start is None:
+        phi_start = 0.80 if dim == 2 else 0.60
+    phi = check_real("phi_start", phi_start, 0.0, 1.0, lo_open=True, hi_open=True)
+    dphi = check_real("dphi", dphi, tol, 0.1)
+    energy_tol = check_real("energy_tol", energy_tol, 0.0, None, lo_open=True)
+    max_minimizations = check_int("max_minimizations", max_minimizations, 2, None)
+    fire = FireSettings() if fire is None else fire
+    if not isinstance(fire, FireSettings):
+        raise TypeError(f"fire must be a FireSettings, got {type(fire).__name__}")
+
+    rng = np.random.default_rng(seed)
+    radii = Bidisperse(0.5, size_ratio, fraction_small)(rng, n)
+    vp = float(_ball_volume(radii, dim).sum())
+
+    def box_at(p: float) -> float:
+        return (vp / p) ** (1.0 / dim)
+
+    length = box_at(phi)
+    x3 = np.zeros((n, 3))
+    x3[:, :dim] = rng.random((n, dim)) * length
+    # Reduced unit: the smallest diameter, so that no pair is stiffer than 1 (FIRE's dt).
+    unit = float(2.0 * radii.min())
+
+    def relax(p: float, x: np.ndarray):
+        box = Box((0.0,) * dim, (box_at(p),) * dim, periodic=True)
+        sys_ = _System(box, radii, unit)
+        xr = x / unit
+        e, _, fm, it, why = sys_.minimize(xr, fire, energy_tol * n, -1.0)
+        e /= n
+        marginal = why == _pk.STOP_MAX_ITER and e > energy_tol
+        if marginal and e > e_marginal:
+            raise PackingError(f"FIRE did not converge at phi={p:.6f} within "
+                               f"max_iter={fire.max_iter} (E/n={e:.3e}, max|F|={fm:.3e})")
+        # A marginal state (still relaxing at the budget with E/n <= e_marginal) counts as
+        # unjammed: E/n >~ 0.1 (phi - phi_J)^2 puts it within ~0.1 tol of its transition.
+        return xr * unit, e, it, sys_, e > energy_tol and not marginal, marginal
+
+    bar = _progress(progress, f"jamming n={n} d={dim}")
+    e_marginal = max(energy_tol, 1e-3 * tol * tol)
+    x3, e, iters, sys_, jammed, marg = relax(phi, x3)
+    mins = 1
+    n_marginal = int(marg)
+    phi_unjammed = math.nan if jammed else phi
+    direction = -1.0 if jammed else 1.0
+    while True:
+        p_new = phi + direction * dphi
+        if not 0.0 < p_new < 1.0:
+            raise PackingError(f"packing fraction left (0, 1) at phi={p_new:.6f}")
+        if mins >= max_minimizations:
+            raise PackingError(f"no bracket of width tol={tol:g} after {mins} "
+                               f"minimisations (phi={phi:.6f}, dphi={dphi:.2e})")
+        x3 = x3 * (box_at(p_new) / box_at(phi))
+        phi = p_new
+        x3, e, it, sys_, jammed, marg = relax(phi, x3)
+        iters += it
+        mins += 1
+        n_marginal += int(marg)
+        step, compressed = dphi, direction > 0
+        if not jammed:
+            phi_unjammed = phi
+        new_dir = -1.0 if jammed else 1.0
+        if new_dir != direction:
+            dphi *= 0.5
+            direction = new_dir
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(phi=f"{phi:.5f}", dphi=f"{dphi:.1e}", E=f"{e:.1e}")
+        # Done once a compression by <= tol took an unjammed state to a jammed one.
+        if jammed and compressed and step <= tol:
+            break
+    if bar is not None:
+        bar.close()
+    phi_j, xj, ej = phi, x3, e
+    xr = xj / unit
+    pairs, _, _, _, virial = sys_.contacts(xr)
+    keep = remove_rattlers(pairs, n, dim)
+    live = keep[pairs[:, 0]] & keep[pairs[:, 1]]
+    n_keep = int(keep.sum())
+    z = 2.0 * int(live.sum()) / n_keep if n_keep else 0.0
+    # Virial pressure in eps / unit^dim, converted to eps / sigma_small^dim (sigma_small = 1).
+    vol = box_at(phi_j) ** dim
+    pressure = virial / (dim * vol / unit**dim) / unit**dim
+    return JammingResult(
+        phi_j=float(phi_j), phi_unjammed=float(phi_unjammed),
+        positions=_readonly(xj[:, :dim].copy()), radii=_readonly(radii),
+        box=_readonly(np.full(dim, box_at(phi_j))), energy=float(ej),
+        pressure=float(pressure), z=float(z), n_rattlers=int(n - n_keep),
+        contacts=_readonly(pairs), iterations=int(iters), minimizations=int(mins),
+        marginal=n_marginal,
+    )
+
+
+# ---------------------------------------------------------------------------- packing
+@dataclass(frozen=True)
+class PackingResult:
+    """An overlap-free random packing from :func:`random_packing` (region units).
+
+    Attributes:
+        positions: (n, dim) centres inside the region.
+        radii: (n,) radii.
+        region: the region filled.
+        fraction: packing fraction sum(particle volumes) / region volume.
+        min_gap: smallest surface gap over touching-candidate pairs relative to r_i + r_j
+            and over walls relative to r_i (>= ``clearance`` by construction).
+        max_overlap: largest relative overlap (0.0: none).
+        iterations: FIRE iterations used.
+    """
+
+    positions: np.ndarray
+    radii: np.ndarray
+    region: Region
+    fraction: float
+    min_gap: float
+    max_overlap: float
+    iterations: int
+
+    @property
+    def n(self) -> int:
+        """Number of particles."""
+        return int(self.radii.shape[0])
+
+
+RadiiSpec = float | Sequence[float] | np.ndarray | Callable[[np.random.Generator, int],
+                                                             np.ndarray]
+
+
+def _draw(radii: RadiiSpec, rng: np.random.Generator, k: int) -> np.ndarray:
+    if callable(radii):
+        r = np.asarray(radii(rng, k), dtype=np.float64).reshape(-1)
+        if r.shape != (k,):
+            raise ValueError(f"radii(rng, {k}) must return {k} radii, got shape {r.shape}")
+    else:
+        r = np.full(k, float(radii))
+    return r
+
+
+def random_packing(region: Region, fraction: float | None = None, n: int | None = None,
+                   radii: RadiiSpec = 0.5, seed: int = 0, clearance: float = 1e-6,
+                   fire: FireSettings | None = None) -> PackingResult:
+    """Random non-overlapping packing of a region at a packing fraction below jamming.
+
+    Centres are drawn uniformly (each at least its radius from the walls), then FIRE
+    relaxes the harmonic soft-sphere energy with all radii inflated by ``2 clearance``
+    until no inflated pair overlaps by more than ``clearance``; hence every true surface gap
+    is at least ``clearance (r_i + r_j)`` (walls: ``clearance r_i``), i.e. no overlaps.
+
+    Sizes (``radii``): a scalar, a sequence of ``n`` radii, or a callable
+    ``radii(rng, k) -> (k,)`` such as :class:`Bidisperse`. With both ``n`` and ``fraction``
+    (or explicit radii and ``fraction``) the radii are rescaled by one common factor so the
+    fraction is exact. With ``fraction`` alone the radii are taken as given and ``n`` is
+    the count whose fraction is nearest (within half a particle volume). With ``n`` alone
+    the fraction follows from the radii.
+
+    Raises:
+        PackingError: when the relaxation does not remove the overlaps within the
+            iteration budget (the fraction is too close to, or above, jamming).
+    """
+    if not isinstance(region, Region):
+        raise TypeError(f"region must be a Region, got {type(region).__name__}")
+    seed = check_int("seed", seed, 0, None)
+    clearance = check_real("clearance", clearance, 0.0, 0.01, lo_open=True)
+    fire = FireSettings() if fire is None else fire
+    if fraction is not None:
+        fraction = check_real("fraction", fraction, 0.0, 1.0, lo_open=True, hi_open=True)
+    if n is not None:
+        n = check_int("n", n, 1, None)
+    dim = region.dim
+    vol = region.volume
+    rng = np.random.default_rng(seed)
+
+    explicit = not callable(radii) and np.ndim(radii) > 0
+    n_given = explicit or n is not None
+    if explicit:
+        r = np.asarray(radii, dtype=np.float64).reshape(-1)
+        if n is not None and n != r.shape[0]:
+            raise ValueError(f"n={n} does not match the {r.shape[0]} radii given")
+        n = r.shape[0]
+    elif n is not None:
+        r = _draw(radii, rng, n)
+    elif fraction is not None:
+        probe = _draw(radii, np.random.default_rng(seed + 1), 256)
+        mean_v = float(_ball_volume(probe, dim).mean())
+        k = int(math.ceil(1.5 * fraction * vol / mean_v)) + 16
+        r = _draw(radii, rng, k)
+        cum = np.cumsum(_ball_volume(r, dim)) / vol
+        while cum[-1] < fraction:
+            k *= 2
+            r = _draw(radii, rng, k)
+            cum = np.cumsum(_ball_volume(r, dim)) / vol
+        j = int(np.searchsorted(cum, fraction))
+        if j > 0 and fraction - cum[j - 1] < cum[j] - fraction:
+            j -= 1
+        r = r[: j + 1]
+        n = r.shape[0]
+    else:
+        raise ValueError("give n, fraction or both")
+    bad = ~(np.isfinite(r) & (r > 0))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"radii[{i}]={r[i]!r} is outside the valid range (0, inf)")
+    if fraction is not None and n_given:
+        r = r * (fraction / (float(_ball_volume(r, dim).sum()) / vol)) ** (1.0 / dim)
+    phi = float(_ball_volume(r, dim).sum()) / vol
+
+    unit = float(2.0 * r.min())
+    sys_ = _System(region, r, unit)
+    x3 = np.zeros((n, 3))
+    x3[:, :dim] = region.sample(rng, r)
+    x3 /= unit
+    m = 2.0 * clearance
+    r_infl = sys_.rad * (1.0 + m)
+    stop = clearance / (1.0 + m)
+    e, om, fm, it, why = sys_.minimize(x3, fire, 0.0, stop, rad=r_infl)
+    if om > stop:
+        raise PackingError(
+            f"could not remove the overlaps at fraction={phi:.4f} (n={n}) within "
+            f"max_iter={fire.max_iter}: max relative overlap {om:.2e} > {stop:.2e}; the "
+            "fraction is probably at or above jamming for this region")
+    # Independent check with the true radii over all pairs closer than 2 r_max.
+    pairs, ov, _, omax, _ = sys_.contacts(x3)
+    gap = _min_gap(sys_, x3, region)
+    x = x3[:, :dim] * unit
+    if omax > 0.0 or gap < clearance * (1.0 - 1e-6):
+        raise PackingError(f"internal check failed: max overlap {omax:.3e}, min gap {gap:.3e}")
+    return PackingResult(positions=_readonly(x), radii=_readonly(r), region=region,
+                         fraction=phi, min_gap=float(gap), max_overlap=float(max(omax, 0.0)),
+                         iterations=int(it))
+
+
+def _min_gap(sys_: _System, x3: np.ndarray, region: Region) -> float:
+    """Smallest relative surface gap: pairs (over r_i + r_j) and walls (over r_i)."""
+    skin = 2.0 * float(sys_.rad.max())
+    start, nbr = _pk.neighbor_list(x3, sys_.rad, skin, sys_.lo, sys_.hi, sys_.period)
+    i = np.repeat(np.arange(x3.shape[0]), np.diff(start))
+    d = x3[nbr] - x3[i]
+    per = sys_.period
+    for a in range(3):
+        if per[a] > 0:
+            d[:, a] -= per[a] * np.rint(d[:, a] / per[a])
+    s = sys_.rad[i] + sys_.rad[nbr]
+    gaps = (np.linalg.norm(d, axis=1) - s) / s
+    g = float(gaps.min()) if gaps.size else np.inf
+    sdf = region.signed_distance(x3[:, : region.dim] * sys_.unit) / sys_.unit
+    wall = (-sdf - sys_.rad) / sys_.rad
+    if np.isfinite(wall).any():
+        g = min(g, float(wall[np.isfinite(wall)].min()))
+    return g

@@ -1,0 +1,733 @@
+"""The jamming segment: a bonded core in a bead sleeve enclosed by a vacuum membrane.
+
+A planar (2D) soft robotic segment built on :class:`jamgym.World`:
+
+- core: ``n_core`` nodes along the axis joined by Kelvin-Voigt bonds ``k = E A / dx``
+  (the proposal's force) and, unless disabled, discrete-elastic-rod bending
+  ``EI kappa^2 lbar / 2`` with ``I = pi r^4 / 4``; the base node and base tangent are
+  clamped;
+- sleeve: unbonded frictional beads between core and membrane;
+- membrane: a chain of small bonded particles around the sleeve, attached to a fixed base
+  cap and a tip cap rigidly bonded to the last core nodes, loaded by the pressure
+  difference ``v * p_max`` (``jamming_model="pressure"``); or the proposal's
+  ``k_c(v) = k_base (1 + gamma v)`` contact stiffening (``jamming_model="stiffness"``).
+
+Planar slice model: every 2D particle of the sleeve stands for a row of identical spheres
+across the out-of-plane ``depth``; its mass and contact stiffness are those of the row, and
+pressures act over ``depth``. The core is the real round rod (its EI, EA and mass per
+length). Gravity acts with the true masses even when ``mass_scaling`` inflates inertia.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from ._checks import check_choice, check_int, check_real
+from .config import ContactModel
+from .world import World
+
+__all__ = ["SegmentConfig", "Segment"]
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    """Parameters of a planar jamming segment (SI units throughout).
+
+    Geometry and core
+        length: core length L from the clamped base node to the tip node, m.
+        n_core: number of core nodes (>= 3).
+        core_radius: core radius r_core, m (cross-section ``A = pi r^2``, ``I = pi r^4/4``).
+        core_youngs_modulus: E of the core, Pa.
+        core_density: core density, kg/m^3 (node mass ``rho A dx``; half at the ends).
+        core_damping_ratio: damping ratio of the axial Kelvin-Voigt bonds
+            (``c_bond = 2 zeta sqrt(k m_node / 2)``).
+        core_bending: give the core bending stiffness (the proposal's core has none).
+        axis: unit vector from base to tip in the world frame.
+
+    Sleeve
+        sleeve: include the bead sleeve (False leaves the bare core).
+        bead_layout: ``"packed"`` (beads packed without overlaps in the sleeve at
+            ``packing_fraction`` and relaxed) or ``"annulus"`` (the proposal's rule:
+            ``6 n_core`` beads placed at random in annuli ``r_core + 1.5 r_bead`` to
+            ``r_core + 3 r_bead`` around the core nodes; overlaps are resolved by a damped
+            relaxation of the beads alone before t = 0).
+        bead_radius: mean bead radius, m.
+        bead_radius_spread: relative width of the uniform radius distribution
+            (radii in ``r (1 -+ spread/2)``), in [0, 0.5].
+        bead_density: bead material density, kg/m^3.
+        sleeve_thickness: radial gap between core surface and membrane, m.
+        packing_fraction: target area fraction of beads in the sleeve (``"packed"``).
+        beads_per_node: beads per core node for the annulus rule (proposal: 6).
+
+    Membrane
+        membrane: enclose the sleeve in a membrane (needed by the pressure model).
+        membrane_youngs_modulus: membrane E, Pa.
+        membrane_thickness: membrane wall thickness, m.
+        membrane_node_radius: radius of the membrane particles, m (default 0.6 r_bead).
+        membrane_node_mass_ratio: inertia of membrane and cap nodes as a fraction of a
+            mean bead row's mass (a named mass scaling: latex, 930 kg/m^3, is far lighter and
+            would force a much smaller time step). Their weight stays the latex's.
+
+    Contacts and jamming
+        contact_stiffness: normal contact stiffness per sphere contact, N/m (a 2D bead row
+            gets ``depth / (2 r_bead)`` times it). Default: chosen so that the bead overlap
+            under ``p_max`` stays near 0.3 % of the radius (<= 1 % at the peak).
+        restitution: normal coefficient of restitution of every contact.
+        friction: Coulomb friction coefficient of every contact (beads, core, membrane).
+        jamming_model: ``"pressure"`` (membrane vacuum) or ``"stiffness"`` (proposal).
+        p_max: pressure difference at full vacuum, Pa.
+        stiffness_gain: gamma of ``k_c(v) = k_base (1 + gamma v)`` (stiffness model).
+        depth: out-of-plane depth of the planar slice, m (default: outer diameter).
+
+    Loads and time stepping
+        gravity: gravitational acceleration, m/s^2 (2 components).
+        tendon_offset: lateral offset of the tendon anchor at the base (along the
+            left normal of the axis), m (default: the membrane radius).
+        dt: time step, s (default: ``dt_safety`` times the stable bound).
+        dt_safety: fraction of the stable bound allowed, (0, 1].
+        mass_scaling: factor on every particle's inertia (not its weight) to afford a
+            larger time step in quasi-static work; 1 = physical.
+        relax_time: duration of the damped settling run that relaxes the sleeve before
+            t = 0, s.
+        damping_rate: background viscous damping rate of all particles, 1/s (0: none).
+    """
+
+    length: float = 0.15
+    n_core: int = 21
+    core_radius: float = 5e-3
+    core_youngs_modulus: float = 50e3
+    core_density: float = 1070.0
+    core_damping_ratio: float = 0.1
+    core_bending: bool = True
+    axis: tuple[float, float] = (0.0, -1.0)
+
+    sleeve: bool = True
+    bead_layout: str = "packed"
+    bead_radius: float = 2e-3
+    bead_radius_spread: float = 0.2
+    bead_density: float = 2500.0
+    sleeve_thickness: float = 8e-3
+    packing_fraction: float = 0.70
+    beads_per_node: int = 6
+
+    membrane: bool = True
+    membrane_youngs_modulus: float = 1.4e6
+    membrane_thickness: float = 2.5e-4
+    membrane_node_radius: float | None = None
+    membrane_node_mass_ratio: float = 0.5
+
+    contact_stiffness: float | None = None
+    restitution: float = 0.3
+    friction: float = 0.4
+    jamming_model: str = "pressure"
+    p_max: float = 80e3
+    stiffness_gain: float = 9.0
+    depth: float | None = None
+
+    gravity: tuple[float, float] = (0.0, -9.81)
+    tendon_offset: float | None = None
+    dt: float | None = None
+    dt_safety: float = 0.5
+    mass_scaling: float = 1.0
+    relax_time: float = 0.15
+    damping_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        c = "SegmentConfig."
+        check_real(c + "length", self.length, 0.0, None, lo_open=True)
+        check_int(c + "n_core", self.n_core, 3, 100000)
+        check_real(c + "core_radius", self.core_radius, 0.0, None, lo_open=True)
+        check_real(c + "core_youngs_modulus", self.core_youngs_modulus, 0.0, None, lo_open=True)
+        check_real(c + "core_density", self.core_density, 0.0, None, lo_open=True)
+        check_real(c + "core_damping_ratio", self.core_damping_ratio, 0.0, None)
+        ax = np.asarray(self.axis, dtype=float)
+        if ax.shape != (2,) or not np.isfinite(ax).all() or np.linalg.norm(ax) == 0:
+            raise ValueError(f"{c}axis={self.axis!r} must be a non-zero 2-vector")
+        object.__setattr__(self, "axis", tuple(float(a) for a in ax / np.linalg.norm(ax)))
+        check_choice(c + "bead_layout", self.bead_layout, ("packed", "annulus"))
+        check_real(c + "bead_radius", self.bead_radius, 0.0, None, lo_open=True)
+        check_real(c + "bead_radius_spread", self.bead_radius_spread, 0.0, 0.5)
+        check_real(c + "bead_density", self.bead_density, 0.0, None, lo_open=True)
+        check_real(c + "sleeve_thickness", self.sleeve_thickness, 0.0, None, lo_open=True)
+        check_real(c + "packing_fraction", self.packing_fraction, 0.0, 0.84, lo_open=True)
+        check_int(c + "beads_per_node", self.beads_per_node, 0, 1000)
+        check_real(c + "membrane_youngs_modulus", self.membrane_youngs_modulus, 0.0, None,
+                   lo_open=True)
+        check_real(c + "membrane_thickness", self.membrane_thickness, 0.0, None, lo_open=True)
+        if self.membrane_node_radius is not None:
+            check_real(c + "membrane_node_radius", self.membrane_node_radius, 0.0,
+                       self.bead_radius, lo_open=True)
+        check_real(c + "membrane_node_mass_ratio", self.membrane_node_mass_ratio, 0.0, None,
+                   lo_open=True)
+        if self.contact_stiffness is not None:
+            check_real(c + "contact_stiffness", self.contact_stiffness, 0.0, None, lo_open=True)
+        check_real(c + "restitution", self.restitution, 0.0, 1.0, lo_open=True)
+        check_real(c + "friction", self.friction, 0.0, None)
+        check_choice(c + "jamming_model", self.jamming_model, ("pressure", "stiffness"))
+        check_real(c + "p_max", self.p_max, 0.0, None)
+        check_real(c + "stiffness_gain", self.stiffness_gain, 0.0, None)
+        if self.depth is not None:
+            check_real(c + "depth", self.depth, 0.0, None, lo_open=True)
+        g = np.asarray(self.gravity, dtype=float)
+        if g.shape != (2,) or not np.isfinite(g).all():
+            raise ValueError(f"{c}gravity={self.gravity!r} must be a finite 2-vector")
+        object.__setattr__(self, "gravity", tuple(float(a) for a in g))
+        if self.tendon_offset is not None:
+            check_real(c + "tendon_offset", self.tendon_offset)
+        if self.dt is not None:
+            check_real(c + "dt", self.dt, 0.0, None, lo_open=True)
+        check_real(c + "dt_safety", self.dt_safety, 0.0, 1.0, lo_open=True)
+        check_real(c + "mass_scaling", self.mass_scaling, 1.0, None)
+        check_real(c + "relax_time", self.relax_time, 0.0, None)
+        check_real(c + "damping_rate", self.damping_rate, 0.0, None)
+        if self.jamming_model == "pressure" and self.sleeve and not self.membrane:
+            raise ValueError(f"{c}jamming_model='pressure' needs membrane=True (got False)")
+        if self.sleeve and self.bead_layout == "packed":
+            if self.sleeve_thickness < 2.0 * self.bead_radius * (1 + self.bead_radius_spread):
+                raise ValueError(
+                    f"{c}sleeve_thickness={self.sleeve_thickness!r} must be at least one bead "
+                    f"diameter ({2 * self.bead_radius * (1 + self.bead_radius_spread):.4g} m) "
+                    "for bead_layout='packed'")
+        dx = self.length / (self.n_core - 1)
+        if self.sleeve and self.membrane and self.membrane_radius_m * 2 > 1e3 * self.length:
+            raise ValueError(f"{c}sleeve is unreasonably wide for the segment length")
+        del dx
+
+    # ----------------------------------------------------------------- derived quantities
+    @property
+    def dx(self) -> float:
+        """Rest spacing of core nodes, m."""
+        return self.length / (self.n_core - 1)
+
+    @property
+    def area(self) -> float:
+        """Core cross-section A, m^2."""
+        return math.pi * self.core_radius**2
+
+    @property
+    def second_moment(self) -> float:
+        """Core second moment of area I = pi r^4 / 4, m^4."""
+        return 0.25 * math.pi * self.core_radius**4
+
+    @property
+    def EI(self) -> float:
+        """Core bending stiffness, N m^2."""
+        return self.core_youngs_modulus * self.second_moment
+
+    @property
+    def EA(self) -> float:
+        """Core axial stiffness, N."""
+        return self.core_youngs_modulus * self.area
+
+    @property
+    def k_bond(self) -> float:
+        """Axial bond stiffness E A / dx, N/m."""
+        return self.EA / self.dx
+
+    @property
+    def node_mass(self) -> float:
+        """Mass of an interior core node rho A dx, kg."""
+        return self.core_density * self.area * self.dx
+
+    @property
+    def c_bond(self) -> float:
+        """Axial bond dashpot, N s/m."""
+        return 2.0 * self.core_damping_ratio * math.sqrt(self.k_bond * 0.5 * self.node_mass)
+
+    @property
+    def membrane_node_radius_m(self) -> float:
+        """Membrane particle radius, m."""
+        return 0.6 * self.bead_radius if self.membrane_node_radius is None \
+            else float(self.membrane_node_radius)
+
+    @property
+    def membrane_radius_m(self) -> float:
+        """Lateral distance of the membrane centreline from the axis, m."""
+        return self.core_radius + self.sleeve_thickness + self.membrane_node_radius_m
+
+    @property
+    def outer_radius(self) -> float:
+        """Outer half-width of the segment, m."""
+        if not self.sleeve:
+            return self.core_radius
+        if self.bead_layout == "annulus" and not self.membrane:
+            return self.core_radius + 3 * self.bead_radius
+        return self.membrane_radius_m + self.membrane_node_radius_m
+
+    @property
+    def depth_m(self) -> float:
+        """Out-of-plane depth of the planar slice, m."""
+        return 2.0 * self.outer_radius if self.depth is None else float(self.depth)
+
+    @property
+    def row_factor(self) -> float:
+        """Spheres per 2D bead row, ``depth / (2 r_bead)`` (1 for the annulus layout, whose
+        beads are single spheres as in the proposal)."""
+        if self.bead_layout == "annulus":
+            return 1.0
+        return self.depth_m / (2.0 * self.bead_radius)
+
+    @property
+    def sphere_contact_stiffness(self) -> float:
+        """Normal stiffness of one sphere-sphere contact at zero vacuum, N/m."""
+        if self.contact_stiffness is not None:
+            return float(self.contact_stiffness)
+        # mean contact force of a 2D row packing under p_max is about p (2 r) depth / 2;
+        # per sphere that is p (2 r)^2 / 2; aim for a mean overlap of 0.3 % of r
+        r = self.bead_radius
+        p = max(self.p_max, 1e3)
+        return p * (2 * r) ** 2 / 2 / (0.003 * r)
+
+    @property
+    def contact_model(self) -> ContactModel:
+        """Contact law of all contacts at zero vacuum (2D row stiffness)."""
+        return ContactModel(stiffness=self.sphere_contact_stiffness * self.row_factor,
+                            restitution=self.restitution, friction=self.friction)
+
+    def contact_model_at(self, vacuum: float) -> ContactModel:
+        """Contact law at vacuum level ``vacuum`` (stiffness model scales k)."""
+        cm = self.contact_model
+        if self.jamming_model == "stiffness":
+            return cm.with_(stiffness=cm.stiffness * (1.0 + self.stiffness_gain * vacuum))
+        return cm
+
+    def with_(self, **changes) -> SegmentConfig:
+        """A validated copy with some fields changed."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """Plain dict of the fields (for logs and caches)."""
+        return asdict(self)
+
+    @classmethod
+    def proposal(cls) -> SegmentConfig:
+        """The proposal's segment exactly (MAE 263F midterm; ``seed/proposal.txt``).
+
+        L = 15 cm, 21 core particles (dx = 7.5 mm), r_core = 5 mm, E = 50 kPa, axial
+        Kelvin-Voigt bonds k = E A / dx and no bending stiffness, 6 x 21 beads of radius
+        4 mm placed at random in the annulus rule, normal contacts only (no friction),
+        ``k_c(v) = k_base (1 + gamma v)``, gravity, clamped base node, horizontal axis,
+        semi-implicit Euler, dt = 1e-4 s (the run length T = 0.4 s and F_tip = 0.2 N are
+        the figures' settings). The proposal leaves open:
+
+        - ``k_base = 1e3 N/m`` and ``gamma = 9`` (so k_c(1) = 1e4 N/m): the stiffest
+          contact then keeps dt = 1e-4 s at 0.27 of the symplectic-Euler bound, and the
+          overlap under a bead's weight stays far below its radius;
+        - ``c_bond`` from a 10 % damping ratio of the bond (``2 zeta sqrt(k m/2)``,
+          0.08 N s/m); ``c_c`` from a restitution of 0.5;
+        - densities: silicone core 1070 kg/m^3, glass beads 2500 kg/m^3, beads as
+          spheres moving in the plane (the proposal's 2D particles).
+        """
+        return cls(
+            length=0.15, n_core=21, core_radius=5e-3, core_youngs_modulus=50e3,
+            core_density=1070.0, core_damping_ratio=0.1, core_bending=False, axis=(1.0, 0.0),
+            sleeve=True, bead_layout="annulus", bead_radius=4e-3, bead_radius_spread=0.0,
+            bead_density=2500.0, beads_per_node=6, membrane=False, contact_stiffness=1e3,
+            restitution=0.5, friction=0.0, jamming_model="stiffness", stiffness_gain=9.0,
+            gravity=(0.0, -9.81), dt=1e-4, relax_time=0.05,
+        )
+
+
+@dataclass
+class _Parts:
+    core: np.ndarray
+    beads: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    membrane: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    base_cap: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    tip_cap: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    loop: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+
+class Segment:
+    """A planar jamming segment (see the module docstring and :class:`SegmentConfig`).
+
+    Args:
+        config: the segment parameters (default: the physical default).
+        seed: seed of the bead packing.
+        relax: settle the sleeve before t = 0 (``config.relax_time``).
+    """
+
+    MAX_SPEED = 50.0  # m/s: nothing in a soft segment moves this fast unless it diverged
+
+    def __init__(self, config: SegmentConfig | None = None, seed: int = 0,
+                 relax: bool = True) -> None:
+        self.config = cfg = SegmentConfig() if config is None else config
+        if not isinstance(cfg, SegmentConfig):
+            raise TypeError(f"config must be a SegmentConfig, got {type(cfg).__name__}")
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        self._a = np.asarray(cfg.axis)
+        self._nrm = np.array([-self._a[1], self._a[0]])  # left normal
+        self._vacuum = 0.0
+        self._tip_force = np.zeros(2)
+        self._payload = 0.0
+        self._tendon_tension = 0.0
+        self.world = World(dim=2, dt=1.0, gravity=(0.0, 0.0),
+                           contact=cfg.contact_model_at(0.0), integrator="euler",
+                           dt_safety=1.0, max_speed=self.MAX_SPEED)
+        self._light = np.zeros(0, dtype=np.int64)
+        self._light_true_mass = 0.0
+        self.parts = self._build()
+        self._inertia_mass = self.world.masses * cfg.mass_scaling
+        self._true_mass = self.world.masses.copy()
+        self._true_mass[self._light] = self._light_true_mass
+        self.world.set_mass(np.arange(self.world.n), self._inertia_mass)
+        self.world.damping_rate = cfg.damping_rate
+        self._tendon = self.world.add_tendon(int(self.parts.core[-1]), self.tendon_anchor)
+        self._dt = cfg.dt if cfg.dt is not None else cfg.dt_safety * self.stable_dt_bound()
+        bound = self.stable_dt_bound()
+        if self._dt > cfg.dt_safety * bound:
+            raise ValueError(
+                f"SegmentConfig.dt={self._dt:g} s exceeds the stable bound: it must be <= "
+                f"dt_safety ({cfg.dt_safety:g}) x {bound:.4g} s = {cfg.dt_safety * bound:.4g} s "
+                "(stiffest of bonds, bending and contacts at full vacuum)")
+        self.world.dt = self._dt
+        self._apply_loads()
+        if relax and cfg.sleeve and cfg.relax_time > 0:
+            self._relax()
+        self.world._time = 0.0
+        self.world._steps = 0
+
+    # ------------------------------------------------------------------ building
+    def _local(self, s, y) -> np.ndarray:
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        y = np.atleast_1d(np.asarray(y, dtype=float))
+        return s[:, None] * self._a[None, :] + y[:, None] * self._nrm[None, :]
+
+    def _build(self) -> _Parts:
+        cfg = self.config
+        w = self.world
+        n = cfg.n_core
+        dx = cfg.dx
+        core = w.add_particles(self._local(np.arange(n) * dx, np.zeros(n)), cfg.core_radius,
+                               density=1000.0)
+        m = np.full(n, cfg.node_mass)
+        m[0] *= 0.5
+        m[-1] *= 0.5
+        w.set_mass(core, m)
+        w.set_fixed(core[:1])
+        w.add_bonds(np.stack([core[:-1], core[1:]], axis=1), cfg.k_bond, cfg.c_bond)
+        if cfg.core_bending:
+            trip = [[-1, core[0], core[1]]] + [[core[i - 1], core[i], core[i + 1]]
+                                               for i in range(1, n - 1)]
+            w.add_bending(trip, cfg.EI, clamp_direction=self._a)
+        parts = _Parts(core=core)
+        if not cfg.sleeve:
+            return parts
+        if cfg.bead_layout == "annulus":
+            parts.beads = self._annulus_beads()
+        else:
+            self._membrane(parts)
+            parts.beads = self._packed_beads()
+        return parts
+
+    def _bead_mass(self, r: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        sphere = cfg.bead_density * 4.0 / 3.0 * math.pi * r**3
+        return sphere * cfg.row_factor
+
+    def _annulus_beads(self) -> np.ndarray:
+        cfg = self.config
+        rb = cfg.bead_radius
+        r_in = cfg.core_radius + 1.5 * rb
+        r_out = cfg.core_radius + 3.0 * rb
+        pts = []
+        for i in range(cfg.n_core):
+            for _ in range(cfg.beads_per_node):
+                rad = math.sqrt(self._rng.uniform(r_in**2, r_out**2))
+                ang = self._rng.uniform(0, 2 * math.pi)
+                pts.append((i * cfg.dx + rad * math.cos(ang), rad * math.sin(ang)))
+        pts = np.array(pts)
+        ids = self.world.add_particles(self._local(pts[:, 0], pts[:, 1]), rb, density=1000.0)
+        self.world.set_mass(ids, self._bead_mass(np.full(len(ids), rb)))
+        return ids
+
+    def _membrane(self, parts: _Parts) -> None:
+        """Base cap (fixed), tip cap (bonded to the last core nodes), two membrane lines."""
+        cfg = self.config
+        w = self.world
+        rm = cfg.membrane_node_radius_m
+        R = cfg.membrane_radius_m
+        L = cfg.length
+        core = parts.core
+        rb = cfg.bead_radius
+        m_node = cfg.membrane_node_mass_ratio * float(self._bead_mass(np.array([rb]))[0])
+        # caps: columns of particles across the sleeve at s = 0 and s = L (core excluded)
+        ys = np.arange(cfg.core_radius + rm, R + 1e-12, 2 * rm * 0.95)
+        ys = np.concatenate([ys[ys < R - 0.5 * rm], [R]])
+        cap_y = np.concatenate([-ys[::-1], ys])
+        base = w.add_particles(self._local(np.zeros(len(cap_y)), cap_y), rm, density=1000.0)
+        w.set_mass(base, m_node)
+        w.set_fixed(base)
+        tip = w.add_particles(self._local(np.full(len(cap_y), L), cap_y), rm, density=1000.0)
+        w.set_mass(tip, m_node)
+        k_cap = cfg.k_bond * 20.0
+        c_cap = 2.0 * 0.5 * math.sqrt(k_cap * m_node)
+        pairs = [(int(core[-1]), int(t)) for t in tip] + [(int(core[-2]), int(t)) for t in tip]
+        pairs += [(int(tip[q]), int(tip[q + 1])) for q in range(len(tip) - 1)]
+        w.add_bonds(pairs, k_cap, c_cap)
+        # membrane lines at y = -R (right) and y = +R (left) from the base cap to the tip cap
+        spacing = 2 * rm * 0.95
+        ns = max(int(math.ceil(L / spacing)), 2)
+        s = np.linspace(0.0, L, ns + 1)[1:-1]
+        k_mem = cfg.membrane_youngs_modulus * cfg.membrane_thickness * cfg.depth_m / (L / ns)
+        c_mem = 2.0 * 0.3 * math.sqrt(k_mem * 0.5 * m_node)
+        right = w.add_particles(self._local(s, np.full(len(s), -R)), rm, density=1000.0)
+        left = w.add_particles(self._local(s[::-1], np.full(len(s), R)), rm, density=1000.0)
+        w.set_mass(np.concatenate([right, left]), m_node)
+        chain_r = np.concatenate([[base[0]], right, [tip[0]]])
+        chain_l = np.concatenate([[tip[-1]], left, [base[-1]]])
+        for ch in (chain_r, chain_l):
+            w.add_bonds(np.stack([ch[:-1], ch[1:]], axis=1), k_mem, c_mem)
+        # the closed counter-clockwise loop: right line (base -> tip), up the tip cap,
+        # left line (tip -> base), down the base cap
+        loop = np.concatenate([right, tip, left, base])
+        w.add_pressure_loop(loop, depth=cfg.depth_m)
+        parts.membrane = np.concatenate([right, left])
+        parts.base_cap = base
+        parts.tip_cap = tip
+        parts.loop = loop
+        # true (latex) node mass for the weight; the inertia uses m_node (mass scaling)
+        spacing_true = L / ns
+        self._light = np.concatenate([base, tip, right, left])
+        self._light_true_mass = 930.0 * cfg.membrane_thickness * cfg.depth_m * spacing_true
+
+    def _packed_beads(self) -> np.ndarray:
+        """Beads on a jittered lattice filling both sleeve strips at the target fraction."""
+        cfg = self.config
+        rb = cfg.bead_radius
+        spread = cfg.bead_radius_spread
+        y0 = cfg.core_radius
+        y1 = cfg.membrane_radius_m - cfg.membrane_node_radius_m
+        s0, s1 = cfg.membrane_node_radius_m, cfg.length - cfg.membrane_node_radius_m
+        h = y1 - y0
+        strip_area = (s1 - s0) * h
+        mean_area = math.pi * rb**2 * (1 + spread**2 / 12)
+        n_strip = max(int(round(cfg.packing_fraction * strip_area / mean_area)), 1)
+        rmax = rb * (1 + spread / 2)
+        n_rows = max(int(h // (2 * rmax * 0.866) + 0), 1)
+        n_rows = max(min(n_rows, int(h // (2 * rmax))), 1) if h < 2 * rmax * 1.5 else n_rows
+        per_row = int(math.ceil(n_strip / n_rows))
+        pitch = (s1 - s0) / per_row
+        if pitch < 2 * rmax:
+            max_n = n_rows * int((s1 - s0) // (2 * rmax))
+            raise ValueError(
+                f"SegmentConfig.packing_fraction={cfg.packing_fraction!r} needs {n_strip} beads "
+                f"per side but only {max_n} fit without overlap in the sleeve "
+                f"({n_rows} rows); valid range: packing_fraction <= "
+                f"{cfg.packing_fraction * max_n / n_strip:.3f}")
+        pts, radii = [], []
+        ygap = (h - n_rows * 2 * rmax) / max(n_rows, 1)
+        for side in (-1.0, 1.0):
+            count = 0
+            for row in range(n_rows):
+                yc = y0 + ygap / 2 + rmax + row * (2 * rmax + ygap)
+                offset = 0.5 * pitch * (row % 2)
+                for q in range(per_row):
+                    if count >= n_strip:
+                        break
+                    s = s0 + (q + 0.5) * pitch + offset
+                    if s > s1 - rmax:
+                        s -= pitch * 0.5
+                    r = rb * (1 + spread * (self._rng.uniform() - 0.5))
+                    jit_s = self._rng.uniform(-1, 1) * max(0.5 * pitch - r, 0) * 0.9
+                    jit_y = self._rng.uniform(-1, 1) * max(rmax - r + ygap / 2, 0) * 0.9
+                    pts.append((s + jit_s, side * (yc + jit_y)))
+                    radii.append(r)
+                    count += 1
+        pts = np.array(pts)
+        radii = np.array(radii)
+        ids = self.world.add_particles(self._local(pts[:, 0], pts[:, 1]), radii, density=1000.0)
+        self.world.set_mass(ids, self._bead_mass(radii))
+        return ids
+
+    def _relax(self) -> None:
+        """Settle the sleeve: beads move (damped), the core is held, no vacuum, no loads."""
+        cfg = self.config
+        w = self.world
+        core_free = self.parts.core[1:]
+        tipcap = self.parts.tip_cap
+        held = np.concatenate([core_free, tipcap])
+        w.set_fixed(held, True)
+        w.set_velocities(held, np.zeros((len(held), 2)))
+        rate0 = w.damping_rate
+        w.damping_rate = max(rate0, 20.0)
+        if cfg.bead_layout == "annulus":
+            # the annulus rule overlaps beads: push them apart without loads first
+            w.set_external_force(np.arange(w.n), np.zeros((w.n, 2)))
+        w.run(cfg.relax_time)
+        self._apply_loads()
+        w.set_fixed(held, False)
+        w.set_mass(held, self._inertia_mass[held])
+        w.damping_rate = rate0
+        w.set_velocities(np.arange(w.n), np.zeros((w.n, 2)))
+        w.set_angular_velocities(np.arange(w.n), np.zeros(w.n))
+
+    # ------------------------------------------------------------------ time step
+    def stable_dt_bound(self) -> float:
+        """Symplectic-Euler stability bound of the stiffest spring, s.
+
+        The smallest of ``2 sqrt(m_eff / k)`` over bonds, the core's bending modes
+        (``k ~ 16 EI / dx^3``) and contacts at full vacuum (``World.critical_dt``).
+        """
+        cfg = self.config
+        w = self.world
+        m = w.masses
+        bounds = []
+        if len(w._bidx):
+            mi = m[w._bidx[:, 0]]
+            mj = m[w._bidx[:, 1]]
+            fixed = w.fixed
+            inv = np.where(fixed[w._bidx[:, 0]], 0, 1 / mi) + \
+                np.where(fixed[w._bidx[:, 1]], 0, 1 / mj)
+            inv = np.maximum(inv, 1e-300)
+            bounds.append(float(np.min(2 * np.sqrt(1.0 / inv / w._bpar[:, 0]))))
+        if cfg.core_bending:
+            kb = 16.0 * cfg.EI / cfg.dx**3
+            bounds.append(2 * math.sqrt(0.5 * cfg.node_mass * cfg.mass_scaling / kb))
+        saved = w.contact
+        w.contact = cfg.contact_model_at(1.0)
+        bounds.append(w.critical_dt)
+        w.contact = saved
+        return min(bounds)
+
+    # ------------------------------------------------------------------ loads
+    @property
+    def tendon_anchor(self) -> np.ndarray:
+        """Tendon anchor point on the base side, m (world frame)."""
+        cfg = self.config
+        off = cfg.outer_radius if cfg.tendon_offset is None else cfg.tendon_offset
+        return self._local([0.0], [off])[0]
+
+    def _apply_loads(self) -> None:
+        w = self.world
+        g = np.asarray(self.config.gravity)
+        weight = self._true_mass[:, None] * g[None, :]
+        tip = int(self.parts.core[-1])
+        weight[tip] += self._payload * g + self._tip_force
+        w.set_external_force(np.arange(w.n), weight)
+        w.set_tendon_tension(self._tendon, self._tendon_tension)
+
+    def set_vacuum(self, level: float) -> None:
+        """Vacuum level in [0, 1] (0 vented, 1 full vacuum)."""
+        v = check_real("vacuum", level, 0.0, 1.0)
+        self._vacuum = v
+        cfg = self.config
+        if cfg.jamming_model == "pressure":
+            self.world.pressure = v * cfg.p_max if cfg.sleeve else 0.0
+        else:
+            self.world.contact = cfg.contact_model_at(v)
+
+    @property
+    def vacuum(self) -> float:
+        """Current vacuum level in [0, 1]."""
+        return self._vacuum
+
+    def set_tip_force(self, force) -> None:
+        """External force on the tip node, N (world frame, 2 components)."""
+        f = np.asarray(force, dtype=float)
+        if f.shape != (2,) or not np.isfinite(f).all():
+            raise ValueError(f"tip force must be 2 finite components, got {force!r}")
+        self._tip_force = f.copy()
+        self._apply_loads()
+
+    def set_payload(self, mass: float) -> None:
+        """Hang a payload of ``mass`` kg at the tip (adds its weight and inertia)."""
+        mass = check_real("payload", mass, 0.0, None)
+        self._payload = mass
+        tip = int(self.parts.core[-1])
+        self.world.set_mass([tip], (self._true_mass[tip] + mass) * self.config.mass_scaling)
+        self._apply_loads()
+
+    def set_tendon_tension(self, tension: float) -> None:
+        """Tendon tension, N (>= 0), pulling the tip toward :attr:`tendon_anchor`."""
+        self._tendon_tension = check_real("tendon tension", tension, 0.0, None)
+        self._apply_loads()
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` time steps."""
+        self.world.step(n)
+
+    def run(self, duration: float) -> None:
+        """Advance ``duration`` simulated seconds."""
+        self.world.run(duration)
+
+    @property
+    def time(self) -> float:
+        """Simulated time since t = 0 (after relaxation), s."""
+        return self.world.time
+
+    @property
+    def dt(self) -> float:
+        """Time step, s."""
+        return self._dt
+
+    # ------------------------------------------------------------------ observation
+    def core_positions(self) -> np.ndarray:
+        """Core node positions, m, shape (n_core, 2)."""
+        return self.world.positions[self.parts.core]
+
+    def core_velocities(self) -> np.ndarray:
+        """Core node velocities, m/s, shape (n_core, 2)."""
+        return self.world.velocities[self.parts.core]
+
+    def tip_position(self) -> np.ndarray:
+        """Tip node position, m."""
+        return self.world.positions[self.parts.core[-1]]
+
+    def tip_deflection(self) -> float:
+        """Tip displacement transverse to the rest axis (along the left normal), m."""
+        base = self.world.positions[self.parts.core[0]]
+        return float((self.tip_position() - base) @ self._nrm)
+
+    @property
+    def normal(self) -> np.ndarray:
+        """Left unit normal of the rest axis (the transverse direction)."""
+        return self._nrm.copy()
+
+    def bead_overlaps(self) -> np.ndarray:
+        """Overlap / radius of every bead-bead contact."""
+        c = self.world.contacts()
+        beads = np.zeros(self.world.n, dtype=bool)
+        beads[self.parts.beads] = True
+        sel = beads[c.pairs[:, 0]] & beads[c.pairs[:, 1]]
+        r = self.world.radii
+        rmin = np.minimum(r[c.pairs[sel, 0]], r[c.pairs[sel, 1]])
+        return c.overlaps[sel] / rmin
+
+    def energy(self) -> dict:
+        """Energy by kind, J: kinetic, contact (elastic), bond, bending, gravity
+        (potential of the true weights relative to y = 0), pressure (``p V``)."""
+        w = self.world
+        be = w.bonded_energy()
+        g = np.asarray(self.config.gravity)
+        x = w.positions
+        e = {
+            "kinetic": w.kinetic_energy(),
+            "contact": w.potential_energy(),
+            "bond": be["bond"],
+            "bending": be["bending"],
+            "gravity": float(-(self._true_mass * (x @ g)).sum()),
+            "pressure": float(w.pressure * be["pressure_volume"]),
+        }
+        e["total"] = float(sum(e.values()))
+        return e
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> dict:
+        """Full state (restoring it replays the same trajectory bit for bit)."""
+        return {"world": self.world.get_state(), "vacuum": self._vacuum,
+                "tip_force": self._tip_force.copy(), "payload": self._payload,
+                "tendon": self._tendon_tension}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from :meth:`get_state`."""
+        self.world.set_state(state["world"])
+        self._vacuum = state["vacuum"]
+        self._tip_force = state["tip_force"].copy()
+        self._payload = state["payload"]
+        self._tendon_tension = state["tendon"]

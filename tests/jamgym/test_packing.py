@@ -1,0 +1,307 @@
+"""Tests of jamgym.packing: kernels, the O'Hern et al. (2003) jamming point, random packings.
+
+Published truth: O'Hern, Silbert, Liu & Nagel, PRE 68, 011306 (2003) report for frictionless
+harmonic particles phi_J = 0.842 (2D 50:50 bidisperse discs, diameter ratio 1.4) and
+phi_J = 0.639 (3D monodisperse spheres), both extrapolated to N -> infinity, with phi_J(N)
+approaching from below and an isostatic contact number z = 2d at jamming (rattlers removed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from jamgym.kernels import packing as pk
+from jamgym.packing import (
+    Bidisperse,
+    Box,
+    FireSettings,
+    JammingResult,
+    PackingError,
+    jamming_point,
+    random_packing,
+    remove_rattlers,
+)
+
+
+# ---------------------------------------------------------------------------- helpers
+def _pad3(x: np.ndarray) -> np.ndarray:
+    out = np.zeros((x.shape[0], 3))
+    out[:, : x.shape[1]] = x
+    return out
+
+
+def _brute_gaps(x: np.ndarray, r: np.ndarray, period: np.ndarray | None) -> np.ndarray:
+    """All pair surface gaps relative to r_i + r_j (minimum image on periodic axes)."""
+    d = x[None, :, :] - x[:, None, :]
+    if period is not None:
+        for a, p in enumerate(period):
+            if p > 0:
+                d[..., a] -= p * np.rint(d[..., a] / p)
+    dist = np.linalg.norm(d, axis=-1)
+    s = r[None, :] + r[:, None]
+    iu = np.triu_indices(x.shape[0], 1)
+    return ((dist - s) / s)[iu]
+
+
+def _energy_forces(x3, rad, lo, hi, period, code, wp, skin=0.3):
+    start, nbr = pk.neighbor_list(x3, rad, skin, lo, hi, period)
+    f = np.zeros_like(x3)
+    e, om, fm = pk.total_forces(x3, rad, period, start, nbr, code, wp, f)
+    return e, f
+
+
+# ---------------------------------------------------------------------------- kernels
+@pytest.mark.parametrize("dim,periodic", [(2, True), (2, False), (3, True), (3, False)])
+def test_forces_are_minus_energy_gradient(dim, periodic):
+    rng = np.random.default_rng(3)
+    n, length = 40, 5.0
+    box = Box((0.0,) * dim, (length,) * dim, periodic=periodic)
+    rad = rng.uniform(0.4, 0.6, n)
+    x3 = _pad3(rng.uniform(0.2, length - 0.2, (n, dim)))
+    lo, hi = np.zeros(3), np.zeros(3)
+    lo[:dim], hi[:dim] = box.bounds
+    period = np.zeros(3)
+    if periodic:
+        period[:dim] = length
+    code, wp = box.wall_code()
+    e0, f = _energy_forces(x3, rad, lo, hi, period, code, wp)
+    assert e0 > 0
+    h = 1e-6
+    for i in range(0, n, 7):
+        for a in range(dim):
+            xp, xm = x3.copy(), x3.copy()
+            xp[i, a] += h
+            xm[i, a] -= h
+            ep, _ = _energy_forces(xp, rad, lo, hi, period, code, wp)
+            em, _ = _energy_forces(xm, rad, lo, hi, period, code, wp)
+            assert f[i, a] == pytest.approx(-(ep - em) / (2 * h), rel=1e-5, abs=1e-8)
+    if dim == 2:
+        assert np.all(f[:, 2] == 0.0)
+
+
+@pytest.mark.parametrize("dim,length,periodic", [(2, 3.0, True), (2, 9.0, True), (3, 4.5, True),
+                                                 (2, 9.0, False), (3, 6.0, False)])
+def test_neighbor_list_matches_brute_force(dim, length, periodic):
+    rng = np.random.default_rng(5)
+    n, skin = 60, 0.25
+    rad = rng.uniform(0.2, 0.35, n)
+    x3 = _pad3(rng.uniform(0, length, (n, dim)))
+    lo, hi, period = np.zeros(3), np.zeros(3), np.zeros(3)
+    hi[:dim] = length
+    if periodic:
+        period[:dim] = length
+    start, nbr = pk.neighbor_list(x3, rad, skin, lo, hi, period)
+    got = {(i, int(j)) for i in range(n) for j in nbr[start[i]:start[i + 1]]}
+    assert all(i < j for i, j in got)
+    d = x3[None, :, :] - x3[:, None, :]
+    if periodic:
+        d -= length * np.rint(d / length)
+    dist = np.linalg.norm(d, axis=-1)
+    want = {(i, j) for i in range(n) for j in range(i + 1, n)
+            if dist[i, j] < rad[i] + rad[j] + skin}
+    assert got == want
+    assert len(got) == start[n]
+
+
+def test_fire_separates_two_overlapping_discs_exactly():
+    x3 = np.array([[1.0, 1.0, 0.0], [1.6, 1.0, 0.0]])
+    rad = np.array([0.5, 0.5])
+    lo, hi, period = np.zeros(3), np.array([10.0, 10.0, 0.0]), np.array([10.0, 10.0, 0.0])
+    e, om, fm, it, why = pk.fire_minimize(x3, rad, lo, hi, period, pk.WALLS_NONE, np.zeros(9),
+                                          0.3, 0.05, 0.3, 1e-4, 0.0, -1.0, 1e-14, 1e-6,
+                                          10_000, 5)
+    assert why == pk.STOP_ZERO_ENERGY and e == 0.0
+    assert np.linalg.norm(x3[1] - x3[0]) >= 1.0
+    # momentum-free relaxation: the centre of mass does not move
+    assert x3[:, 0].mean() == pytest.approx(1.3, abs=1e-12)
+
+
+def test_box_signed_distance_and_sampling():
+    box = Box((0.0, 0.0, 0.0), (2.0, 4.0, 6.0))
+    sdf = box.signed_distance([[1.0, 2.0, 3.0], [0.25, 2.0, 3.0], [3.0, 2.0, 3.0],
+                               [3.0, 5.0, 3.0]])
+    np.testing.assert_allclose(sdf, [-1.0, -0.25, 1.0, math.sqrt(2.0)])
+    slab = Box((0.0, 0.0, 0.0), (2.0, 4.0, 6.0), periodic=(True, True, False))
+    np.testing.assert_allclose(slab.signed_distance([[0.1, 0.1, 1.0]]), [-1.0])
+    assert np.isneginf(Box((0, 0), (1, 1), periodic=True).signed_distance([[0.5, 0.5]])).all()
+    r = np.full(500, 0.3)
+    x = box.sample(np.random.default_rng(0), r)
+    assert (box.wall_overlaps(x, r) <= 0).all()
+    assert box.volume == 48.0 and box.dim == 3
+
+
+def test_bidisperse_exact_composition():
+    r = Bidisperse(0.5, 1.4, 0.5)(np.random.default_rng(0), 101)
+    assert (r == 0.5).sum() == 50 and np.isclose(r, 0.7).sum() == 51
+
+
+def test_remove_rattlers_recursive():
+    # 2D: a triangle 0-1-2 fully connected plus 3 linked to 0 and 1, 4 linked to 3 only.
+    pairs = np.array([[0, 1], [0, 2], [1, 2], [0, 3], [1, 3], [3, 4], [2, 3]])
+    keep = remove_rattlers(pairs, 5, 2)
+    assert keep.tolist() == [True, True, True, True, False]
+    keep = remove_rattlers(np.array([[0, 1], [1, 2]]), 3, 2)
+    assert not keep.any()
+
+
+# ---------------------------------------------------------------------------- validation
+@pytest.mark.parametrize("kwargs,needle", [
+    (dict(dt_max=-1.0), "FireSettings.dt_max=-1.0 is outside the valid range (0, 2]"),
+    (dict(max_iter=0), "FireSettings.max_iter=0 is outside the valid range [1, inf]"),
+    (dict(skin=5.0), "FireSettings.skin=5.0"),
+])
+def test_fire_settings_validation(kwargs, needle):
+    with pytest.raises(ValueError) as err:
+        FireSettings(**kwargs)
+    assert needle in str(err.value)
+
+
+def test_argument_validation_names_field_value_and_range():
+    with pytest.raises(ValueError, match=r"n=4 is outside the valid range \[8, inf\]"):
+        jamming_point(4)
+    with pytest.raises(ValueError, match=r"dim=1 is outside"):
+        jamming_point(64, dim=1)
+    with pytest.raises(ValueError, match=r"tol=0.5 is outside the valid range \(0, 0.05\]"):
+        jamming_point(64, tol=0.5)
+    with pytest.raises(ValueError, match=r"Box.hi\[1\]=0.0 is outside"):
+        Box((0, 0), (1, 0))
+    with pytest.raises(ValueError, match=r"fraction=1.2 is outside the valid range \(0, 1\)"):
+        random_packing(Box((0, 0), (10, 10)), fraction=1.2, n=10)
+    with pytest.raises(ValueError, match="give n, fraction or both"):
+        random_packing(Box((0, 0), (10, 10)))
+    with pytest.raises(ValueError, match="periodic length"):
+        random_packing(Box((0, 0), (1.5, 10), periodic=True), n=2, radii=0.5)
+
+
+# ---------------------------------------------------------------------------- random packing
+def test_random_packing_periodic_2d_bidisperse():
+    box = Box((0.0, 0.0), (20.0, 20.0), periodic=True)
+    res = random_packing(box, fraction=0.78, n=300, radii=Bidisperse(), seed=2)
+    x, r = res.positions, res.radii
+    assert res.n == 300 and x.shape == (300, 2)
+    assert res.fraction == pytest.approx(0.78, rel=1e-12)
+    assert (math.pi * r**2).sum() / 400.0 == pytest.approx(0.78, rel=1e-12)
+    assert r.max() / r.min() == pytest.approx(1.4)
+    gaps = _brute_gaps(x, r, np.array([20.0, 20.0]))
+    assert gaps.min() >= 1e-6 * (1 - 1e-6)  # stated clearance: no overlaps at all
+    assert res.max_overlap == 0.0 and res.min_gap == pytest.approx(gaps.min(), rel=1e-9)
+    assert ((x >= 0) & (x < 20)).all()
+    assert not x.flags.writeable
+
+
+def test_random_packing_walls_3d_fraction_mode():
+    box = Box((0.0, 0.0, 0.0), (0.03, 0.03, 0.06))
+    res = random_packing(box, fraction=0.55, radii=0.002, seed=0)
+    x, r = res.positions, res.radii
+    assert (r == 0.002).all()  # sizes kept, n chosen: fraction within half a bead volume
+    half_bead = 0.5 * 4 / 3 * math.pi * 0.002**3 / box.volume
+    assert abs(res.fraction - 0.55) <= half_bead
+    assert _brute_gaps(x, r, None).min() >= 0.0
+    assert (box.wall_overlaps(x, r) < 0).all()
+    assert (x > 0.002).all() and (x[:, :2] < 0.028).all() and (x[:, 2] < 0.058).all()
+
+
+def test_random_packing_mixed_periodic_and_explicit_radii():
+    rng = np.random.default_rng(1)
+    radii = rng.uniform(0.3, 0.6, 150)
+    box = Box((0.0, 0.0), (12.0, 15.0), periodic=(True, False))
+    res = random_packing(box, fraction=0.7, radii=radii, seed=4)
+    np.testing.assert_allclose(res.radii / radii, res.radii[0] / radii[0])  # one scale factor
+    assert res.fraction == pytest.approx(0.7)
+    assert _brute_gaps(res.positions, res.radii, np.array([12.0, 0.0])).min() > 0
+    y = res.positions[:, 1]
+    assert (y - res.radii > 0).all() and (y + res.radii < 15.0).all()
+
+
+def test_random_packing_is_deterministic_and_seed_dependent():
+    box = Box((0.0, 0.0), (10.0, 10.0), periodic=True)
+    a = random_packing(box, fraction=0.6, n=80, seed=7)
+    b = random_packing(box, fraction=0.6, n=80, seed=7)
+    c = random_packing(box, fraction=0.6, n=80, seed=8)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert not np.allclose(a.positions, c.positions)
+
+
+def test_random_packing_above_jamming_raises():
+    box = Box((0.0, 0.0), (12.0, 12.0), periodic=True)
+    with pytest.raises(PackingError, match="fraction=0.9000"):
+        random_packing(box, fraction=0.90, n=120, radii=Bidisperse(), seed=0,
+                       fire=FireSettings(max_iter=5_000))
+
+
+# ---------------------------------------------------------------------------- jamming
+def _force_balance(res: JammingResult) -> float:
+    """Largest net force relative to the mean contact force in the jammed state."""
+    x3 = _pad3(res.positions)
+    d = res.box.shape[0]
+    period = np.zeros(3)
+    period[:d] = res.box
+    hi = period.copy()
+    start, nbr = pk.neighbor_list(x3, res.radii, 0.0, np.zeros(3), hi, period)
+    f = np.zeros_like(x3)
+    pk.total_forces(x3, res.radii, period, start, nbr, pk.WALLS_NONE, np.zeros(9), f)
+    i, j = res.contacts[:, 0], res.contacts[:, 1]
+    dx = x3[j] - x3[i]
+    dx -= period * np.rint(dx / np.where(period > 0, period, 1.0))
+    s = res.radii[i] + res.radii[j]
+    fc = (1 - np.linalg.norm(dx, axis=1) / s) / s
+    return float(np.linalg.norm(f, axis=1).max() / fc.mean())
+
+
+def test_jamming_point_small_system_contract():
+    res = jamming_point(64, dim=2, seed=1, tol=1e-3)
+    assert isinstance(res, JammingResult)
+    assert 0.78 < res.phi_j < 0.87
+    assert 0 < res.phi_j - res.phi_unjammed <= 1e-3 + 1e-12
+    assert res.energy > 1e-16 and res.pressure > 0
+    vol = res.box.prod()
+    assert (math.pi * res.radii**2).sum() / vol == pytest.approx(res.phi_j, rel=1e-12)
+    assert res.positions.shape == (64, 2) and ((res.positions >= 0) & (res.positions < res.box)).all()
+    assert not res.positions.flags.writeable
+    assert _force_balance(res) < 1e-4
+    again = jamming_point(64, dim=2, seed=1, tol=1e-3)
+    assert again.phi_j == res.phi_j
+
+
+N_2D, SEEDS_2D = 512, 8
+
+
+@pytest.fixture(scope="module")
+def jammed_2d() -> list[JammingResult]:
+    return [jamming_point(N_2D, dim=2, size_ratio=1.4, fraction_small=0.5, seed=s, tol=1e-4)
+            for s in range(SEEDS_2D)]
+
+
+@pytest.mark.slow
+def test_jamming_point_2d_bidisperse_matches_ohern(jammed_2d):
+    # O'Hern et al. 2003: phi_J = 0.842 (N -> inf); at N = 512 the mean is ~0.841 with a
+    # seed-to-seed spread of ~0.002 (finite-size phi_J(N) lies slightly below 0.842).
+    phis = np.array([r.phi_j for r in jammed_2d])
+    assert abs(phis.mean() - 0.842) < 0.01
+    assert phis.std() < 0.006
+    assert (np.abs(phis - 0.842) < 0.015).all()
+
+
+@pytest.mark.slow
+def test_jamming_point_2d_is_isostatic(jammed_2d):
+    for r in jammed_2d:
+        assert abs(r.z - 4.0) < 0.2  # isostatic 2d (finite-N: 4 - 2/N'), rattlers removed
+        assert r.n_rattlers < 0.1 * N_2D
+        assert r.energy > 1e-16
+        assert _force_balance(r) < 1e-4
+    assert abs(np.mean([r.z for r in jammed_2d]) - 4.0) < 0.05
+
+
+@pytest.mark.slow
+def test_jamming_point_3d_monodisperse():
+    # O'Hern et al. 2003: phi_J = 0.639 for N -> inf. At N = 1024 our mean is ~0.638;
+    # smaller systems jam lower (N = 256: ~0.634), hence N = 1024 here.
+    res = [jamming_point(1024, dim=3, size_ratio=1.0, seed=s, tol=1e-4) for s in range(2)]
+    phis = np.array([r.phi_j for r in res])
+    assert abs(phis.mean() - 0.639) < 0.005
+    for r in res:
+        assert abs(r.z - 6.0) < 0.2
+        assert np.all(r.radii == 0.5)
