@@ -66,7 +66,8 @@ class SegmentConfig:
         membrane: enclose the sleeve in a membrane (needed by the pressure model).
         membrane_youngs_modulus: membrane E, Pa.
         membrane_thickness: membrane wall thickness, m.
-        membrane_node_radius: radius of the membrane particles, m (default 0.6 r_bead).
+        membrane_node_radius: radius of the membrane particles, m (default 0.8 r_bead:
+            the chain's gaps stay narrower than the smallest bead).
         membrane_node_mass_ratio: inertia of membrane and cap nodes as a fraction of a
             mean bead row's mass (a named mass scaling: latex, 930 kg/m^3, is far lighter and
             would force a much smaller time step). Their weight stays the latex's.
@@ -110,14 +111,14 @@ class SegmentConfig:
     bead_radius_spread: float = 0.2
     bead_density: float = 2500.0
     sleeve_thickness: float = 8e-3
-    packing_fraction: float = 0.70
+    packing_fraction: float = 0.74
     beads_per_node: int = 6
 
     membrane: bool = True
     membrane_youngs_modulus: float = 1.4e6
-    membrane_thickness: float = 2.5e-4
+    membrane_thickness: float = 5e-4
     membrane_node_radius: float | None = None
-    membrane_node_mass_ratio: float = 0.5
+    membrane_node_mass_ratio: float = 1.0
 
     contact_stiffness: float | None = None
     restitution: float = 0.3
@@ -130,9 +131,9 @@ class SegmentConfig:
     gravity: tuple[float, float] = (0.0, -9.81)
     tendon_offset: float | None = None
     dt: float | None = None
-    dt_safety: float = 0.5
+    dt_safety: float = 0.7
     mass_scaling: float = 1.0
-    relax_time: float = 0.15
+    relax_time: float = 0.02
     damping_rate: float = 0.0
 
     def __post_init__(self) -> None:
@@ -240,7 +241,7 @@ class SegmentConfig:
     @property
     def membrane_node_radius_m(self) -> float:
         """Membrane particle radius, m."""
-        return 0.6 * self.bead_radius if self.membrane_node_radius is None \
+        return 0.8 * self.bead_radius if self.membrane_node_radius is None \
             else float(self.membrane_node_radius)
 
     @property
@@ -276,10 +277,11 @@ class SegmentConfig:
         if self.contact_stiffness is not None:
             return float(self.contact_stiffness)
         # mean contact force of a 2D row packing under p_max is about p (2 r) depth / 2;
-        # per sphere that is p (2 r)^2 / 2; aim for a mean overlap of 0.3 % of r
+        # per sphere that is p (2 r)^2 / 2; this stiffness puts the mean overlap near
+        # 0.5 % of r in the default sleeve (measured; force chains carry up to ~3x)
         r = self.bead_radius
         p = max(self.p_max, 1e3)
-        return p * (2 * r) ** 2 / 2 / (0.003 * r)
+        return p * (2 * r) ** 2 / 2 / (0.0019 * r)
 
     @property
     def contact_model(self) -> ContactModel:
@@ -464,7 +466,10 @@ class Segment:
         w.set_fixed(base)
         tip = w.add_particles(self._local(np.full(len(cap_y), L), cap_y), rm, density=1000.0)
         w.set_mass(tip, m_node)
-        k_cap = cfg.k_bond * 20.0
+        # the cap is a rigid plate: its bonds deflect ~0.1 r_bead under the full vacuum
+        # load on the cap, p_max (2 R) depth
+        k_cap = max(cfg.k_bond * 20.0,
+                    cfg.p_max * 2 * R * cfg.depth_m / (0.1 * cfg.bead_radius) / len(cap_y))
         c_cap = 2.0 * 0.5 * math.sqrt(k_cap * m_node)
         pairs = [(int(core[-1]), int(t)) for t in tip] + [(int(core[-2]), int(t)) for t in tip]
         pairs += [(int(tip[q]), int(tip[q + 1])) for q in range(len(tip) - 1)]
@@ -496,52 +501,42 @@ class Segment:
         self._light_true_mass = 930.0 * cfg.membrane_thickness * cfg.depth_m * spacing_true
 
     def _packed_beads(self) -> np.ndarray:
-        """Beads on a jittered lattice filling both sleeve strips at the target fraction."""
+        """Beads packed without overlaps in both sleeve strips at the target fraction.
+
+        Each strip (between the core surface and the membrane particles, from cap to cap)
+        is filled by :func:`jamgym.packing.random_packing` (random centres relaxed by FIRE
+        until no two beads overlap).
+        """
+        from .packing import Box, PackingError, random_packing
+
         cfg = self.config
         rb = cfg.bead_radius
         spread = cfg.bead_radius_spread
         y0 = cfg.core_radius
         y1 = cfg.membrane_radius_m - cfg.membrane_node_radius_m
         s0, s1 = cfg.membrane_node_radius_m, cfg.length - cfg.membrane_node_radius_m
-        h = y1 - y0
-        strip_area = (s1 - s0) * h
-        mean_area = math.pi * rb**2 * (1 + spread**2 / 12)
-        n_strip = max(int(round(cfg.packing_fraction * strip_area / mean_area)), 1)
-        rmax = rb * (1 + spread / 2)
-        n_rows = max(int(h // (2 * rmax * 0.866) + 0), 1)
-        n_rows = max(min(n_rows, int(h // (2 * rmax))), 1) if h < 2 * rmax * 1.5 else n_rows
-        per_row = int(math.ceil(n_strip / n_rows))
-        pitch = (s1 - s0) / per_row
-        if pitch < 2 * rmax:
-            max_n = n_rows * int((s1 - s0) // (2 * rmax))
-            raise ValueError(
-                f"SegmentConfig.packing_fraction={cfg.packing_fraction!r} needs {n_strip} beads "
-                f"per side but only {max_n} fit without overlap in the sleeve "
-                f"({n_rows} rows); valid range: packing_fraction <= "
-                f"{cfg.packing_fraction * max_n / n_strip:.3f}")
-        pts, radii = [], []
-        ygap = (h - n_rows * 2 * rmax) / max(n_rows, 1)
-        for side in (-1.0, 1.0):
-            count = 0
-            for row in range(n_rows):
-                yc = y0 + ygap / 2 + rmax + row * (2 * rmax + ygap)
-                offset = 0.5 * pitch * (row % 2)
-                for q in range(per_row):
-                    if count >= n_strip:
-                        break
-                    s = s0 + (q + 0.5) * pitch + offset
-                    if s > s1 - rmax:
-                        s -= pitch * 0.5
-                    r = rb * (1 + spread * (self._rng.uniform() - 0.5))
-                    jit_s = self._rng.uniform(-1, 1) * max(0.5 * pitch - r, 0) * 0.9
-                    jit_y = self._rng.uniform(-1, 1) * max(rmax - r + ygap / 2, 0) * 0.9
-                    pts.append((s + jit_s, side * (yc + jit_y)))
-                    radii.append(r)
-                    count += 1
-        pts = np.array(pts)
-        radii = np.array(radii)
-        ids = self.world.add_particles(self._local(pts[:, 0], pts[:, 1]), radii, density=1000.0)
-        self.world.set_mass(ids, self._bead_mass(radii))
+
+        def radii(rng: np.random.Generator, k: int) -> np.ndarray:
+            return rb * (1.0 + spread * (rng.random(k) - 0.5))
+
+        pts, rad = [], []
+        for q, side in enumerate((-1.0, 1.0)):
+            try:
+                res = random_packing(Box((s0, y0), (s1, y1)), fraction=cfg.packing_fraction,
+                                     radii=radii, seed=2 * self.seed + q)
+            except PackingError as err:
+                raise ValueError(
+                    f"SegmentConfig.packing_fraction={cfg.packing_fraction!r}: the beads do "
+                    f"not fit without overlaps in the {y1 - y0:.4g} m thick sleeve ({err}); "
+                    "valid range: below the jamming fraction of the strip (about 0.76 for "
+                    "two bead layers)") from None
+            pts.append(np.stack([res.positions[:, 0], side * res.positions[:, 1]], axis=1))
+            rad.append(res.radii)
+        pts = np.concatenate(pts)
+        radii_all = np.concatenate(rad)
+        ids = self.world.add_particles(self._local(pts[:, 0], pts[:, 1]), radii_all,
+                                       density=1000.0)
+        self.world.set_mass(ids, self._bead_mass(radii_all))
         return ids
 
     def _relax(self) -> None:
@@ -555,9 +550,9 @@ class Segment:
         w.set_velocities(held, np.zeros((len(held), 2)))
         rate0 = w.damping_rate
         w.damping_rate = max(rate0, 20.0)
-        if cfg.bead_layout == "annulus":
-            # the annulus rule overlaps beads: push them apart without loads first
-            w.set_external_force(np.arange(w.n), np.zeros((w.n, 2)))
+        # settle the contacts without loads (the annulus rule overlaps beads: this pushes
+        # them apart); gravity and the other loads act from t = 0 on
+        w.set_external_force(np.arange(w.n), np.zeros((w.n, 2)))
         w.run(cfg.relax_time)
         self._apply_loads()
         w.set_fixed(held, False)

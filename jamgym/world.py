@@ -710,6 +710,12 @@ class World:
     def _check_dt(self) -> None:
         if self._dt_checked:
             return
+        cut = 2.0 * float(self._rad.max()) + self.skin if self.n else 0.0
+        for a in range(self._dim):
+            if 0.0 < self._period[a] < 2.0 * cut:
+                raise ValueError(
+                    f"periodic[{a}] box length {self._period[a]:g} m is below twice the pair "
+                    f"cutoff 2 r_max + skin = {cut:g} m (minimum image needs >= {2 * cut:g})")
         bound = self.stable_dt
         if self._dt > bound:
             raise ValueError(

@@ -179,7 +179,8 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
                     rhist[k, 2] = 0.0
                 continue
             d = math.sqrt(d2)
-            inv_d = 1.0 / d
+            # coincident centres have no normal: NaN forces, reported as divergence
+            inv_d = 1.0 / d if d > 0.0 else np.nan
             nx = dx * inv_d
             ny = dy * inv_d
             nz = dz * inv_d
@@ -328,9 +329,10 @@ def pair_report(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, ou
             if d2 >= rs * rs or inv_m[i] + inv_m[j] == 0.0:  # not touching, or both fixed
                 continue
             d = math.sqrt(d2)
-            nx = dx / d
-            ny = dy / d
-            nz = dz / d
+            inv_d = 1.0 / d if d > 0.0 else np.nan
+            nx = dx * inv_d
+            ny = dy * inv_d
+            nz = dz * inv_d
             delta = rs - d
             ci = rad[i] - 0.5 * delta
             cj = rad[j] - 0.5 * delta

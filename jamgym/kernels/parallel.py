@@ -68,7 +68,8 @@ def pair_forces_par(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt
                     pf[k, c] = 0.0
                 continue
             d = math.sqrt(d2)
-            inv_d = 1.0 / d
+            # coincident centres have no normal: NaN forces, reported as divergence
+            inv_d = 1.0 / d if d > 0.0 else np.nan
             nx = dx * inv_d
             ny = dy * inv_d
             nz = dz * inv_d

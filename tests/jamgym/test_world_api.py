@@ -275,15 +275,19 @@ def test_divergence_from_overlong_step_is_reported():
     assert f"particle {e.particle}" in str(e) and f"step {e.step}" in str(e)
 
 
-@pytest.mark.xfail(raises=ZeroDivisionError, strict=False,
-                   reason="BUG (kernels/contact.py): coincident centres divide by |d| = 0 "
-                          "(ZeroDivisionError) instead of raising SimulationError")
 def test_coincident_particles_raise_simulation_error():
     w = World(dim=3, dt=1e-6)
     w.add_particles([[0, 0, 0], [1e-2, 0, 0], [0, 0, 0]], R)
     with pytest.raises(SimulationError) as ei:
         w.step(5)
     assert ei.value.particle in (0, 2)
+
+
+def test_periodic_box_shorter_than_twice_the_cutoff_is_refused():
+    w = World(dim=2, dt=1e-6, periodic=[(0.0, 3e-3), None])
+    w.add_particles([[0.0, 0.0], [1.5e-3, 0.0]], 1e-3)
+    with pytest.raises(ValueError, match="periodic\\[0\\] box length"):
+        w.step(1)
 
 
 def test_steps_never_return_non_finite_positions():
