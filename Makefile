@@ -24,7 +24,7 @@ install: $(VENV)/.installed
 install-test: $(VENV)/.installed-test
 
 demo: install
-	$(VENV)/bin/jamgym demo --out $(OUT)/demo
+	$(VENV)/bin/jamgym figures --out $(OUT)/figures
 
 test: install-test
 	$(PY) -m pytest -q

@@ -15,11 +15,25 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _figures(args: argparse.Namespace) -> int:
+    from jamgym.figures import format_table, proposal_figures
+
+    rows = proposal_figures(out_dir=args.out, duration=args.duration, seed=args.seed)
+    print(format_table(rows))
+    print(f"figures written to {args.out}/")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``jamgym`` command."""
     parser = argparse.ArgumentParser(prog="jamgym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("demo", help="run the main job on the built-in default scenario")
+    p = sub.add_parser("figures", help="the proposal's Fig. 1-3, proposal and default segment")
+    p.add_argument("--out", default="out/figures", help="output folder for PNG files")
+    p.add_argument("--duration", type=float, default=0.4, help="loaded run length, s")
+    p.add_argument("--seed", type=int, default=0, help="bead packing seed")
+    p.set_defaults(func=_figures)
+    p = sub.add_parser("granular-demo", help="a short granular settling demo (World only)")
     p.add_argument("--out", default="out/demo", help="output folder for PNG files")
     p.set_defaults(func=_demo)
     args = parser.parse_args(argv)

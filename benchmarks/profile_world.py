@@ -19,6 +19,7 @@ usage:
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import sys
@@ -40,66 +41,86 @@ def _best(fn, reps: int) -> float:
     return float(np.median(ts))
 
 
+def _call(kernel, values: dict):
+    """Call a Numba kernel with its arguments picked by parameter name from ``values``
+    (so the profiler survives reordered or added kernel arguments)."""
+    names = list(inspect.signature(kernel.py_func).parameters)
+    missing = [nm for nm in names if nm not in values]
+    if missing:
+        raise RuntimeError(f"profile_world: no value for {kernel.py_func.__name__}"
+                           f"({', '.join(missing)}): update benchmarks/profile_world.py")
+    return kernel(*[values[nm] for nm in names])
+
+
+def _state(w) -> dict:
+    """The kernels' argument names -> copies of the world's internal arrays."""
+    n = w.n
+    nw = w.n_walls
+    d = {nm[1:]: getattr(w, nm).copy() for nm in
+         ("_x", "_v", "_w", "_f", "_t", "_fext", "_xref", "_rad", "_inv_m", "_inv_I",
+          "_fixed", "_ids", "_start", "_nbr", "_hist", "_rhist", "_period", "_box_lo",
+          "_excl", "_cp", "_wcp", "_wp", "_wn", "_wv", "_g")}
+    d.update(whist=w._whist.reshape(n, 3 * nw).copy(),
+             wrhist=w._wrhist.reshape(n, 3 * nw).copy(), dt=w.dt, skin=w.skin,
+             dim2=w.dim == 2, sort=w._sort, max_cells=max(4 * n, 64), h=0.0,
+             half_skin2=0.25 * w.skin**2, vmax2=np.inf)
+    return d
+
+
+def _tiny(st: dict) -> dict:
+    """A one-particle, no-pair version of a state: its kernel times are the call overhead
+    (Numba's argument unboxing), subtracted from the full-size times."""
+    t = dict(st)
+    for k in ("x", "v", "w", "f", "t", "fext", "xref", "rad", "inv_m", "inv_I", "fixed",
+              "whist", "wrhist"):
+        t[k] = st[k][:1].copy()
+    t["ids"] = np.zeros(1, dtype=np.int64)
+    t["start"] = np.zeros(2, dtype=np.int64)
+    t["nbr"] = st["nbr"][:0].copy()
+    t["hist"] = st["hist"][:0].copy()
+    t["rhist"] = st["rhist"][:0].copy()
+    t["excl"] = st["excl"][:0].copy()
+    return t
+
+
 def sample(w, reps: int) -> dict:
     from jamgym.kernels import contact as ck
     from jamgym.kernels import integrate as ik
 
     n = w.n
     nw = w.n_walls
-    x, v, om = w._x, w._v, w._w
-    f = np.zeros_like(w._f)
-    t = np.zeros_like(w._t)
-    hist = w._hist.copy()
-    rhist = w._rhist.copy()
-    whist3 = w._whist.reshape(n, nw, 3).copy()
-    wrhist3 = w._wrhist.reshape(n, nw, 3).copy()
-    dt = w.dt
-
-    def pair():
-        ck.pair_forces(x, v, om, w._rad, w._inv_m, w._start, w._nbr, hist, rhist, w._period,
-                       w._cp, dt, f, t)
-
-    def wall():
-        ck.wall_forces(x, v, om, w._rad, w._inv_m, w._fixed, w._wp, w._wn, w._wv, whist3,
-                       wrhist3, w._wcp, dt, f, t)
+    st = _state(w)
+    st["f"][:] = 0.0
+    st["t"][:] = 0.0
+    wall = dict(st, whist=st["whist"].reshape(n, nw, 3), wrhist=st["wrhist"].reshape(n, nw, 3))
 
     def reset():
-        f[:] = 0.0
-        t[:] = 0.0
+        st["f"][:] = 0.0
+        st["t"][:] = 0.0
 
-    xc, vc, wc, xr = x.copy(), v.copy(), om.copy(), w._xref.copy()
-    half2 = 0.25 * w.skin**2
+    tiny = _tiny(st)
+    twall = dict(tiny, whist=tiny["whist"].reshape(1, nw, 3),
+                 wrhist=tiny["wrhist"].reshape(1, nw, 3))
 
-    def integ():
-        ik.kick(vc, wc, f, t, w._inv_m, w._inv_I, w._fixed, w._g, 0.0, w.dim == 2)
-        ik.drift(xc, vc, xr, 0.0, half2, w.dim == 2)
-
-    copies = {}
-
-    def fresh():
-        for k in ("_x", "_v", "_w", "_f", "_t", "_fext", "_xref", "_rad", "_inv_m", "_inv_I",
-                  "_fixed", "_ids", "_start", "_nbr", "_hist", "_rhist"):
-            copies[k] = getattr(w, k).copy()
-        copies["wh"] = w._whist.reshape(n, 3 * nw).copy()
-        copies["wrh"] = w._wrhist.reshape(n, 3 * nw).copy()
-
-    def rebuild():
-        c = copies
-        ik.rebuild(c["_x"], c["_v"], c["_w"], c["_f"], c["_t"], c["_fext"], c["_xref"],
-                   c["_rad"], c["_inv_m"], c["_inv_I"], c["_fixed"], c["_ids"], c["wh"],
-                   c["wrh"], c["_start"], c["_nbr"], c["_hist"], c["_rhist"], w.skin,
-                   w._period, w._box_lo, w.dim == 2, w._sort, w._excl, max(4 * n, 64))
+    def timed(kernel, full, small):
+        over = _best(lambda: _call(kernel, small), reps)
+        return max(_best(lambda: _call(kernel, full), reps) - over, 0.0), over
 
     tr = []
     for _ in range(max(3, reps // 4)):
-        fresh()
+        fresh = _state(w)  # rebuild sorts in place: start from the same state each time
         s = time.perf_counter()
-        rebuild()
+        _call(ik.rebuild, fresh)
         tr.append(time.perf_counter() - s)
+    pair, o1 = timed(ck.pair_forces, st, tiny)
+    wl, o2 = timed(ck.wall_forces, wall, twall)
+    k, o3 = timed(ik.kick, st, tiny)
+    d, o4 = timed(ik.drift, st, tiny)
+    rb_over = _best(lambda: _call(ik.rebuild, _tiny(_state(w))), 5)
     return {
-        "pair_s": _best(pair, reps), "wall_s": _best(wall, reps),
-        "reset_s": _best(reset, reps), "integrate_s": _best(integ, reps),
-        "rebuild_s": float(np.median(tr)),
+        "pair_s": pair, "wall_s": wl, "reset_s": _best(reset, reps), "integrate_s": k + d,
+        "rebuild_s": max(float(np.median(tr)) - rb_over, 0.0),
+        "call_overhead_s": {"pair": o1, "wall": o2, "kick": o3, "drift": o4},
         "listed_pairs": int(w._start[-1]),
         "touching_pairs": len(w.contacts().pairs),
     }

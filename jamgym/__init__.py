@@ -5,8 +5,10 @@ packing generation, and (later) the jamming segment and its Gymnasium environmen
 """
 
 from .config import ContactModel
+from .segment import Segment, SegmentConfig
 from .world import Contacts, SimulationError, World
 
 __version__ = "0.1.0"
 
-__all__ = ["World", "ContactModel", "Contacts", "SimulationError", "__version__"]
+__all__ = ["World", "ContactModel", "Contacts", "SimulationError", "Segment", "SegmentConfig",
+           "__version__"]

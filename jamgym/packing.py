@@ -66,7 +66,9 @@ class FireSettings:
         dt_max: largest time step (Euler is unstable above ~2 / sqrt(2 z_max) ~ 0.5).
         dt_start: initial time step.
         dt_min: smallest time step after uphill restarts.
-        n_delay: steps without time-step changes at the start and after a restart.
+        n_delay: downhill steps before the time step may grow (also the initial steps
+            without time-step cuts).
+        alpha_start: initial velocity-mixing parameter (reset on every restart).
         ftol: absolute net-force tolerance of a converged (force-balanced) minimum.
         rtol: the same relative to the typical contact force sqrt(2 E / n).
         max_iter: iteration budget of one minimisation.
@@ -77,6 +79,7 @@ class FireSettings:
     dt_start: float = 0.05
     dt_min: float = 1e-4
     n_delay: int = 5
+    alpha_start: float = 0.1
     ftol: float = 1e-14
     rtol: float = 1e-6
     max_iter: int = 200_000
@@ -87,6 +90,8 @@ class FireSettings:
         check_real("FireSettings.dt_start", self.dt_start, 0.0, self.dt_max, lo_open=True)
         check_real("FireSettings.dt_min", self.dt_min, 0.0, self.dt_start, lo_open=True)
         check_int("FireSettings.n_delay", self.n_delay, 0, None)
+        check_real("FireSettings.alpha_start", self.alpha_start, 0.0, 1.0, lo_open=True,
+                   hi_open=True)
         check_real("FireSettings.ftol", self.ftol, 0.0, None)
         check_real("FireSettings.rtol", self.rtol, 0.0, 1.0)
         check_int("FireSettings.max_iter", self.max_iter, 1, None)
@@ -289,7 +294,7 @@ class _System:
         return _pk.fire_minimize(x3, r, self.lo, self.hi, self.period, self.code, self.wp,
                                  fire.skin, fire.dt_start, fire.dt_max, fire.dt_min,
                                  energy_stop, overlap_stop, fire.ftol, fire.rtol,
-                                 fire.max_iter, fire.n_delay)
+                                 fire.max_iter, fire.n_delay, fire.alpha_start)
 
     def contacts(self, x3: np.ndarray, rad: np.ndarray | None = None):
         r = self.rad if rad is None else rad

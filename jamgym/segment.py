@@ -99,7 +99,7 @@ class SegmentConfig:
     length: float = 0.15
     n_core: int = 21
     core_radius: float = 5e-3
-    core_youngs_modulus: float = 50e3
+    core_youngs_modulus: float = 1.0e6
     core_density: float = 1070.0
     core_damping_ratio: float = 0.1
     core_bending: bool = True
@@ -276,6 +276,8 @@ class SegmentConfig:
         """Normal stiffness of one sphere-sphere contact at zero vacuum, N/m."""
         if self.contact_stiffness is not None:
             return float(self.contact_stiffness)
+        if not self.sleeve:  # a bare core has nothing to touch: keep contacts soft
+            return 0.25 * self.k_bond / self.row_factor
         # mean contact force of a 2D row packing under p_max is about p (2 r) depth / 2;
         # per sphere that is p (2 r)^2 / 2; this stiffness puts the mean overlap near
         # 0.5 % of r in the default sleeve (measured; force chains carry up to ~3x)
@@ -412,6 +414,12 @@ class Segment:
         w.set_mass(core, m)
         w.set_fixed(core[:1])
         w.add_bonds(np.stack([core[:-1], core[1:]], axis=1), cfg.k_bond, cfg.c_bond)
+        # the core is one continuous rod: nodes closer than a diameter never collide
+        reach = int(math.ceil(2.0 * cfg.core_radius / dx)) + 1
+        near = [(int(core[i]), int(core[j])) for i in range(n)
+                for j in range(i + 2, min(n, i + reach + 1))]
+        if near:
+            w.exclude_pairs(near)
         if cfg.core_bending:
             trip = [[-1, core[0], core[1]]] + [[core[i - 1], core[i], core[i + 1]]
                                                for i in range(1, n - 1)]
@@ -468,9 +476,9 @@ class Segment:
         w.set_mass(tip, m_node)
         # the cap is a rigid plate: its bonds deflect ~0.1 r_bead under the full vacuum
         # load on the cap, p_max (2 R) depth
-        k_cap = max(cfg.k_bond * 20.0,
+        k_cap = max(cfg.k_bond,
                     cfg.p_max * 2 * R * cfg.depth_m / (0.1 * cfg.bead_radius) / len(cap_y))
-        c_cap = 2.0 * 0.5 * math.sqrt(k_cap * m_node)
+        c_cap = 2.0 * 0.1 * math.sqrt(k_cap * m_node)
         pairs = [(int(core[-1]), int(t)) for t in tip] + [(int(core[-2]), int(t)) for t in tip]
         pairs += [(int(tip[q]), int(tip[q + 1])) for q in range(len(tip) - 1)]
         w.add_bonds(pairs, k_cap, c_cap)
@@ -563,23 +571,32 @@ class Segment:
 
     # ------------------------------------------------------------------ time step
     def stable_dt_bound(self) -> float:
-        """Symplectic-Euler stability bound of the stiffest spring, s.
+        """Symplectic-Euler stability bound of the stiffest mode, s.
 
-        The smallest of ``2 sqrt(m_eff / k)`` over bonds, the core's bending modes
-        (``k ~ 16 EI / dx^3``) and contacts at full vacuum (``World.critical_dt``).
+        Bonds: Gershgorin bounds on the mass-normalised stiffness and dashpot matrices give
+        ``omega_max`` and ``gamma_max``; the bound is ``2/omega (sqrt(1 + zeta^2) - zeta)``
+        with ``zeta = gamma / (2 omega)`` (the damped-oscillator bound). Bending modes use
+        ``k ~ 16 EI / dx^3``; contacts the world's bound at full vacuum
+        (:attr:`World.critical_dt`). The smallest wins.
         """
         cfg = self.config
         w = self.world
-        m = w.masses
         bounds = []
         if len(w._bidx):
-            mi = m[w._bidx[:, 0]]
-            mj = m[w._bidx[:, 1]]
-            fixed = w.fixed
-            inv = np.where(fixed[w._bidx[:, 0]], 0, 1 / mi) + \
-                np.where(fixed[w._bidx[:, 1]], 0, 1 / mj)
-            inv = np.maximum(inv, 1e-300)
-            bounds.append(float(np.min(2 * np.sqrt(1.0 / inv / w._bpar[:, 0]))))
+            m = self._inertia_mass if hasattr(self, "_inertia_mass") else w.masses
+            inv = np.where(w.fixed, 0.0, 1.0 / m)
+            i, j = w._bidx[:, 0], w._bidx[:, 1]
+            k, c = w._bpar[:, 0], w._bpar[:, 1]
+            cross = np.sqrt(inv[i] * inv[j])
+            rows_k = np.zeros(w.n)
+            rows_c = np.zeros(w.n)
+            for a in (i, j):
+                np.add.at(rows_k, a, k * (inv[a] + cross))
+                np.add.at(rows_c, a, c * (inv[a] + cross))
+            omega = math.sqrt(rows_k.max())
+            gamma = rows_c.max()
+            zeta = gamma / (2.0 * omega)
+            bounds.append(2.0 / omega * (math.sqrt(1.0 + zeta * zeta) - zeta))
         if cfg.core_bending:
             kb = 16.0 * cfg.EI / cfg.dx**3
             bounds.append(2 * math.sqrt(0.5 * cfg.node_mass * cfg.mass_scaling / kb))

@@ -254,7 +254,7 @@ def total_forces(x, rad, period, start, nbr, code, wp, f):
 
 @njit(cache=True)
 def fire_minimize(x, rad, lo, hi, period, code, wp, skin, dt_start, dt_max, dt_min,
-                  energy_stop, overlap_stop, ftol, rtol, max_iter, n_delay):
+                  energy_stop, overlap_stop, ftol, rtol, max_iter, n_delay, alpha0):
     """Minimise the energy over ``x`` (in place) with FIRE 2.0 (Guenole et al. 2020).
 
     Stops when the energy is <= ``energy_stop`` (STOP_ZERO_ENERGY), the largest relative
@@ -263,7 +263,9 @@ def fire_minimize(x, rad, lo, hi, period, code, wp, skin, dt_start, dt_max, dt_m
     jammed minimum the net forces vanish relative to the contact forces ~ sqrt(2E/n), while
     an unjamming state keeps unbalanced forces of that size), or after ``max_iter``
     iterations (STOP_MAX_ITER). Returns (energy, max overlap, max |F|, iterations, reason).
-    Semi-implicit Euler steps with unit masses, back-step on uphill motion, Verlet skin.
+    Semi-implicit Euler steps with unit masses, back-step on uphill motion, Verlet skin;
+    ``alpha0`` is the initial velocity-mixing parameter, ``n_delay`` the number of downhill
+    steps before the time step may grow.
     """
     n = x.shape[0]
     f = np.zeros((n, 3))
@@ -273,7 +275,6 @@ def fire_minimize(x, rad, lo, hi, period, code, wp, skin, dt_start, dt_max, dt_m
     start, nbr = neighbor_list(x, rad, skin, lo, hi, period)
     e, om, fm = total_forces(x, rad, period, start, nbr, code, wp, f)
     dt = dt_start
-    alpha0 = 0.1
     alpha = alpha0
     npos = 0
     half2 = 0.25 * skin * skin

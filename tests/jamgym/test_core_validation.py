@@ -213,15 +213,20 @@ def test_elastica_self_weight(beta):
 
 
 def test_elastica_convergence_table():
-    """alpha = 5: the elastica error shrinks as nodes are added (n_core = 11, 21, 41)."""
-    v_ref, u_ref = ELASTICA_TIP[5.0]
+    """alpha = 5: the elastica error shrinks as nodes are added (n_core = 11, 21, 41).
+
+    Errors against the shooting solution (exact to ~1e-10; the 4-digit table value would put
+    a +-5e-5 rounding floor under the finest grid)."""
+    pytest.importorskip("scipy")
+    v_ref, u_ref = elastica_shooting(5.0, 0.0)
     rows = []
     for n in (11, 21, 41):
         v, u = cantilever_tip_load(n, 5.0)
         rows.append((n, v - v_ref, u - u_ref))
-        _record(f"elastica alpha=5 (n={n})", "v/L", v_ref, v, "absL")
-        _record(f"elastica alpha=5 (n={n})", "u/L", u_ref, u, "absL")
-    print("\nelastica alpha = 5 convergence (error = sim - Bisshopp & Drucker)")
+        _record(f"elastica alpha=5 (n={n}) vs shooting", "v/L", v_ref, v, "absL")
+        _record(f"elastica alpha=5 (n={n}) vs shooting", "u/L", u_ref, u, "absL")
+    print(f"\nelastica alpha = 5 convergence (error = sim - exact; v/L = {v_ref:.6f}, "
+          f"u/L = {u_ref:.6f})")
     print(f"{'n_core':>6} | {'v/L error':>11} | {'u/L error':>11}")
     for n, ev, eu in rows:
         print(f"{n:>6} | {ev:>+11.2e} | {eu:>+11.2e}")
@@ -260,7 +265,7 @@ def test_fixed_free_buckling_bracket():
     d_bc = H * L * (math.tan(kL) - kL) / (P * kL)
     assert 0 < d_lo < 0.01 * L, d_lo / L
     _record("buckling 0.97 P_cr: beam-column (n=21)", "lateral tip deflection, m", d_bc, d_lo)
-    assert abs(d_lo / d_bc - 1) < 0.2
+    assert abs(d_lo / d_bc - 1) < 0.05  # 33 x as sensitive as P_cr itself
     # the critical load this deflection implies (solve the beam-column formula for kL)
     target = d_lo * P / (H * L)
     x = brentq(lambda z: (math.tan(z) - z) / z - target, 1.0, math.pi / 2 - 1e-9)
@@ -319,7 +324,7 @@ def test_axial_stretch():
     w_ax = 0.5 * math.pi * math.sqrt(cfg.core_youngs_modulus / cfg.core_density) / L
     seg = Segment(cfg.with_(damping_rate=2.0 * w_ax))
     F = 1e-3 * cfg.EA
-    seg.set_tip_force((F * np.asarray(cfg.axis)))
+    seg.set_tip_force(F * np.asarray(cfg.axis))
     relax(seg, w_ax, tol=1e-9)
     d = seg.core_positions()[-1] - seg.core_positions()[0]
     elong = float(d @ np.asarray(cfg.axis)) - L

@@ -112,7 +112,7 @@ def test_fire_separates_two_overlapping_discs_exactly():
     lo, hi, period = np.zeros(3), np.array([10.0, 10.0, 0.0]), np.array([10.0, 10.0, 0.0])
     e, om, fm, it, why = pk.fire_minimize(x3, rad, lo, hi, period, pk.WALLS_NONE, np.zeros(9),
                                           0.3, 0.05, 0.3, 1e-4, 0.0, -1.0, 1e-14, 1e-6,
-                                          10_000, 5)
+                                          10_000, 5, 0.1)
     assert why == pk.STOP_ZERO_ENERGY and e == 0.0
     assert np.linalg.norm(x3[1] - x3[0]) >= 1.0
     # momentum-free relaxation: the centre of mass does not move

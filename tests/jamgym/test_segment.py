@@ -1,0 +1,75 @@
+"""Segment behaviour: exact state restore, loads, bad configs, and the jamming contrast."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jamgym import Segment, SegmentConfig
+from jamgym.figures import simulate
+
+
+def test_state_restore_replays_bit_for_bit():
+    seg = Segment(SegmentConfig(), seed=1)
+    seg.set_vacuum(0.5)
+    seg.run(0.01)
+    state = seg.get_state()
+    seg.set_tip_force((0.05, 0.0))
+    seg.run(0.01)
+    a = seg.world.positions.copy()
+    seg.set_state(state)
+    seg.set_tip_force((0.05, 0.0))
+    seg.run(0.01)
+    assert np.array_equal(a, seg.world.positions)
+
+
+def test_vacuum_overlap_stays_small():
+    """Under full vacuum (80 kPa) the mean bead overlap stays below 1 % of the radius."""
+    seg = Segment(SegmentConfig(), seed=0)
+    for k in range(10):
+        seg.set_vacuum((k + 1) / 10)
+        seg.run(0.005)
+    seg.run(0.05)
+    ov = seg.bead_overlaps()
+    assert ov.mean() < 0.01
+    assert ov.max() < 0.03
+
+
+def test_jammed_segment_deflects_far_less_than_vented():
+    """Same 0.2 N transverse tip load: the jammed (pressure model) segment holds."""
+    cfg = SegmentConfig()
+    vented = simulate(cfg, 0.0, "default", duration=0.2, frames=20)
+    jammed = simulate(cfg, 1.0, "default", duration=0.2, frames=20)
+    assert jammed.peak_deflection < 0.2 * vented.peak_deflection
+
+
+def test_payload_and_tendon_loads_move_the_tip_the_right_way():
+    cfg = SegmentConfig(sleeve=False, axis=(1.0, 0.0), gravity=(0.0, -9.81))
+    seg = Segment(cfg.with_(damping_rate=20.0))
+    seg.run(0.3)
+    y0 = seg.tip_position()[1]
+    seg.set_payload(0.002)
+    seg.run(0.3)
+    assert seg.tip_position()[1] < y0  # heavier tip sags further
+    seg2 = Segment(SegmentConfig(sleeve=False, gravity=(0.0, 0.0), damping_rate=20.0))
+    seg2.set_tendon_tension(0.05)
+    seg2.run(0.3)
+    # the tendon pulls the tip toward the anchor on the left normal side
+    assert seg2.tip_deflection() > 0.0
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("bead_radius", -1e-3, "bead_radius"),
+    ("jamming_model", "magic", "jamming_model"),
+    ("packing_fraction", 0.95, "packing_fraction"),
+    ("p_max", -5.0, "p_max"),
+    ("sleeve_thickness", 1e-3, "sleeve_thickness"),
+])
+def test_bad_config_names_the_field(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        SegmentConfig(**{field: value})
+
+
+def test_dt_above_stable_bound_is_refused():
+    with pytest.raises(ValueError, match="stable bound"):
+        Segment(SegmentConfig(dt=1e-3))
