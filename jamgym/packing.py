@@ -5,8 +5,8 @@ frictionless discs/spheres with the harmonic repulsion ``V = eps/2 (1 - r_ij/sig
 (``r_ij < sigma_ij``) in a periodic box start from random positions (an infinitely fast
 quench) and are energy-minimised (FIRE); the packing fraction is then stepped up when the
 minimised energy per particle is below ``energy_tol`` and down when it is above, the step
-halving at every reversal, until the step is below ``tol``. The result is the jammed state
-just above the transition.
+halving at every reversal, until a compression by at most ``tol`` jams an unjammed state.
+The result is that force-balanced jammed state just above the transition.
 
 :func:`random_packing` fills a :class:`Region` with non-overlapping particles at a given
 packing fraction below jamming: random centres, then the same minimiser with the radii
@@ -75,10 +75,10 @@ class FireSettings:
         skin: Verlet skin (in smallest diameters).
     """
 
-    dt_max: float = 0.3
+    dt_max: float = 0.4
     dt_start: float = 0.05
     dt_min: float = 1e-4
-    n_delay: int = 5
+    n_delay: int = 20
     alpha_start: float = 0.1
     ftol: float = 1e-14
     rtol: float = 1e-6
@@ -340,6 +340,7 @@ class JammingResult:
         radii: (n,) radii (0.5 small, 0.5 size_ratio large).
         box: (dim,) periodic box lengths.
         energy: minimised energy per particle at ``phi_j`` (> energy_tol).
+        energy_tol: the jammed/unjammed energy threshold used.
         pressure: virial pressure at ``phi_j``, eps / sigma_small^dim.
         z: mean contacts per particle with rattlers removed (isostatic value 2 dim).
         n_rattlers: number of rattlers (fewer than dim + 1 contacts, recursively).
@@ -347,8 +348,8 @@ class JammingResult:
         iterations: total FIRE iterations.
         minimizations: number of minimisations (compress/decompress steps).
         marginal: minimisations that were still relaxing after ``fire.max_iter`` iterations
-            with ``energy_tol < E/n <= max(energy_tol, 1e-3 tol^2)`` (critical slowing
-            down right at the transition) and were counted as unjammed.
+            with ``energy_tol < E/n <= 10 energy_tol`` (critical slowing down right at the
+            transition) and were counted as unjammed.
     """
 
     phi_j: float
@@ -357,6 +358,7 @@ class JammingResult:
     radii: np.ndarray
     box: np.ndarray
     energy: float
+    energy_tol: float
     pressure: float
     z: float
     n_rattlers: int
@@ -368,7 +370,7 @@ class JammingResult:
 
 def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small: float = 0.5,
                   seed: int = 0, tol: float = 1e-4, phi_start: float | None = None,
-                  dphi: float = 1e-2, energy_tol: float = 1e-16,
+                  dphi: float = 1e-2, energy_tol: float | None = None,
                   fire: FireSettings | None = None, max_minimizations: int = 500,
                   progress: bool = False) -> JammingResult:
     """Find the jamming packing fraction of frictionless harmonic soft discs/spheres.
@@ -376,7 +378,7 @@ def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small:
     O'Hern et al. (2003) protocol: ``n`` particles (a number fraction ``fraction_small`` of
     diameter 1, the rest of diameter ``size_ratio``) at random positions in a periodic box
     at ``phi_start`` (default 0.80 in 2D, 0.60 in 3D) are relaxed by FIRE; then the box is
-    rescaled affinely, compressing by ``dphi`` while the minimised energy per particle is
+    rescaled affinely, compressing by ``dphi`` while the minimised energy per particle E/n is
     <= ``energy_tol`` and decompressing while it is above, halving ``dphi`` at every
     reversal, until a compression by at most ``tol`` turns an unjammed minimum into a
     jammed one: ``phi_unjammed < phi_J <= phi_j`` with ``phi_j - phi_unjammed <= tol`` (for
@@ -391,14 +393,18 @@ def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small:
         tol: resolution in packing fraction, in (0, 0.05].
         phi_start: packing fraction of the random initial state.
         dphi: initial compression step, in [tol, 0.1].
-        energy_tol: energy per particle (eps) below which a minimum counts as unjammed.
+        energy_tol: energy per particle (eps) at or below which a state counts as unjammed.
+            Default ``max(1e-16, 1e-3 tol^2)`` (1e-11 for tol = 1e-4): above jamming
+            E/n ~ (phi - phi_J)^2, so a state relaxing below that is unjammed or within
+            ~0.03 tol of its transition, and minimisations stop there instead of creeping
+            to O'Hern's literal 1e-16 (pass ``energy_tol=1e-16`` for that; slower).
         fire: minimiser settings.
         max_minimizations: budget of compress/decompress steps.
         progress: show a tqdm progress bar.
 
-    A minimisation ends at zero energy (E/n <= ``energy_tol``: unjammed) or at force balance
+    A minimisation ends as soon as E/n <= ``energy_tol`` (unjammed) or at force balance
     (jammed if E/n > ``energy_tol``). One still relaxing after ``fire.max_iter`` iterations
-    with E/n <= max(energy_tol, 1e-3 tol^2) is marginal and counted unjammed (see
+    with E/n <= 10 ``energy_tol`` is marginal and counted unjammed (see
     :attr:`JammingResult.marginal`); the returned state is always a force-balanced minimum.
 
     Raises:
@@ -415,6 +421,8 @@ def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small:
         phi_start = 0.80 if dim == 2 else 0.60
     phi = check_real("phi_start", phi_start, 0.0, 1.0, lo_open=True, hi_open=True)
     dphi = check_real("dphi", dphi, tol, 0.1)
+    if energy_tol is None:
+        energy_tol = max(1e-16, 1e-3 * tol * tol)
     energy_tol = check_real("energy_tol", energy_tol, 0.0, None, lo_open=True)
     max_minimizations = check_int("max_minimizations", max_minimizations, 2, None)
     fire = FireSettings() if fire is None else fire
@@ -428,6 +436,9 @@ def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small:
     def box_at(p: float) -> float:
         return (vp / p) ** (1.0 / dim)
 
+    if box_at(0.95) <= 4.0 * float(radii.max()):
+        raise ValueError(f"n={n} is too small for dim={dim}: the periodic box must stay wider "
+                         "than two large diameters up to phi = 0.95")
     length = box_at(phi)
     x3 = np.zeros((n, 3))
     x3[:, :dim] = rng.random((n, dim)) * length
@@ -444,12 +455,12 @@ def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small:
         if marginal and e > e_marginal:
             raise PackingError(f"FIRE did not converge at phi={p:.6f} within "
                                f"max_iter={fire.max_iter} (E/n={e:.3e}, max|F|={fm:.3e})")
-        # A marginal state (still relaxing at the budget with E/n <= e_marginal) counts as
-        # unjammed: E/n >~ 0.1 (phi - phi_J)^2 puts it within ~0.1 tol of its transition.
+        # A marginal state (still relaxing at the budget with E/n <= 10 energy_tol) counts
+        # as unjammed (critical slowing down right at the transition).
         return xr * unit, e, it, sys_, e > energy_tol and not marginal, marginal
 
     bar = _progress(progress, f"jamming n={n} d={dim}")
-    e_marginal = max(energy_tol, 1e-3 * tol * tol)
+    e_marginal = 10.0 * energy_tol
     x3, e, iters, sys_, jammed, marg = relax(phi, x3)
     mins = 1
     n_marginal = int(marg)
@@ -497,6 +508,7 @@ def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small:
         phi_j=float(phi_j), phi_unjammed=float(phi_unjammed),
         positions=_readonly(xj[:, :dim].copy()), radii=_readonly(radii),
         box=_readonly(np.full(dim, box_at(phi_j))), energy=float(ej),
+        energy_tol=float(energy_tol),
         pressure=float(pressure), z=float(z), n_rattlers=int(n - n_keep),
         contacts=_readonly(pairs), iterations=int(iters), minimizations=int(mins),
         marginal=n_marginal,
@@ -573,6 +585,8 @@ def random_packing(region: Region, fraction: float | None = None, n: int | None 
     seed = check_int("seed", seed, 0, None)
     clearance = check_real("clearance", clearance, 0.0, 0.01, lo_open=True)
     fire = FireSettings() if fire is None else fire
+    if not isinstance(fire, FireSettings):
+        raise TypeError(f"fire must be a FireSettings, got {type(fire).__name__}")
     if fraction is not None:
         fraction = check_real("fraction", fraction, 0.0, 1.0, lo_open=True, hi_open=True)
     if n is not None:

@@ -88,7 +88,9 @@ class SegmentConfig:
         tendon_offset: lateral offset of the tendon anchor at the base (along the
             left normal of the axis), m (default: the membrane radius).
         dt: time step, s (default: ``dt_safety`` times the stable bound).
-        dt_safety: fraction of the stable bound allowed, (0, 1].
+        dt_safety: fraction of the stable bound allowed, (0, 1]. The bound is that of a
+            single contact; a jammed bead touches four or more neighbours, and above about
+            0.4 the packing heats up numerically (measured bead speeds rise tenfold).
         mass_scaling: factor on every particle's inertia (not its weight) to afford a
             larger time step in quasi-static work; 1 = physical.
         relax_time: duration of the damped settling run that relaxes the sleeve before
@@ -131,7 +133,7 @@ class SegmentConfig:
     gravity: tuple[float, float] = (0.0, -9.81)
     tendon_offset: float | None = None
     dt: float | None = None
-    dt_safety: float = 0.7
+    dt_safety: float = 0.35
     mass_scaling: float = 1.0
     relax_time: float = 0.02
     damping_rate: float = 0.0

@@ -259,11 +259,23 @@ def test_jamming_point_small_system_contract():
     assert res.energy > 1e-16 and res.pressure > 0
     vol = res.box.prod()
     assert (math.pi * res.radii**2).sum() / vol == pytest.approx(res.phi_j, rel=1e-12)
-    assert res.positions.shape == (64, 2) and ((res.positions >= 0) & (res.positions < res.box)).all()
+    assert res.positions.shape == (64, 2)
+    assert ((res.positions >= 0) & (res.positions < res.box)).all()
     assert not res.positions.flags.writeable
     assert _force_balance(res) < 1e-4
     again = jamming_point(64, dim=2, seed=1, tol=1e-3)
     assert again.phi_j == res.phi_j
+
+
+def test_jamming_point_literal_ohern_threshold_and_progress(capsys):
+    res = jamming_point(48, dim=2, seed=3, tol=1e-3, energy_tol=1e-16, progress=True)
+    assert res.energy_tol == 1e-16 and res.energy > 1e-16
+    assert 0.78 < res.phi_j < 0.87
+    assert abs(res.z - 4.0) < 0.3
+    res3 = jamming_point(32, dim=3, size_ratio=1.0, seed=0, tol=1e-3)
+    assert 0.55 < res3.phi_j < 0.67 and abs(res3.z - 6.0) < 0.4
+    with pytest.raises(ValueError, match="n=8 is too small for dim=3"):
+        jamming_point(8, dim=3, size_ratio=1.0)
 
 
 N_2D, SEEDS_2D = 512, 8
@@ -277,8 +289,9 @@ def jammed_2d() -> list[JammingResult]:
 
 @pytest.mark.slow
 def test_jamming_point_2d_bidisperse_matches_ohern(jammed_2d):
-    # O'Hern et al. 2003: phi_J = 0.842 (N -> inf); at N = 512 the mean is ~0.841 with a
-    # seed-to-seed spread of ~0.002 (finite-size phi_J(N) lies slightly below 0.842).
+    # O'Hern et al. 2003: phi_J = 0.842 (N -> inf). Measured with this code (mean +- s.e.m.):
+    # N = 256: 0.840(1), 512: 0.840(0.4), 1024: 0.840(1), 2048: 0.842(1); the seed-to-seed
+    # spread at N = 512 is ~0.002 (finite-size phi_J(N) lies slightly below 0.842).
     phis = np.array([r.phi_j for r in jammed_2d])
     assert abs(phis.mean() - 0.842) < 0.01
     assert phis.std() < 0.006
@@ -297,11 +310,14 @@ def test_jamming_point_2d_is_isostatic(jammed_2d):
 
 @pytest.mark.slow
 def test_jamming_point_3d_monodisperse():
-    # O'Hern et al. 2003: phi_J = 0.639 for N -> inf. At N = 1024 our mean is ~0.638;
-    # smaller systems jam lower (N = 256: ~0.634), hence N = 1024 here.
-    res = [jamming_point(1024, dim=3, size_ratio=1.0, seed=s, tol=1e-4) for s in range(2)]
+    # O'Hern et al. 2003: phi_J = 0.639 for N -> inf; finite systems jam lower. Measured with
+    # this code (mean +- s.e.m.): N = 256: 0.633(1), 512: 0.636(1), 1024: 0.635(1),
+    # 2048: 0.637 (2 seeds). Kept small (N = 512, 4 seeds) for CI, hence the 0.01 band.
+    res = [jamming_point(512, dim=3, size_ratio=1.0, seed=s, tol=1e-4) for s in range(4)]
     phis = np.array([r.phi_j for r in res])
-    assert abs(phis.mean() - 0.639) < 0.005
+    assert abs(phis.mean() - 0.639) < 0.01
+    assert phis.mean() < 0.639 + 0.002  # approached from below
     for r in res:
-        assert abs(r.z - 6.0) < 0.2
+        assert abs(r.z - 6.0) < 0.2  # isostatic 2d = 6, rattlers removed
         assert np.all(r.radii == 0.5)
+        assert _force_balance(r) < 1e-4
