@@ -319,9 +319,9 @@ class SegmentConfig:
         semi-implicit Euler, dt = 1e-4 s (the run length T = 0.4 s and F_tip = 0.2 N are
         the figures' settings). The proposal leaves open:
 
-        - ``k_base = 1e3 N/m`` and ``gamma = 9`` (so k_c(1) = 1e4 N/m): the stiffest
-          contact then keeps dt = 1e-4 s at 0.27 of the symplectic-Euler bound, and the
-          overlap under a bead's weight stays far below its radius;
+        - ``k_base = 1e3 N/m`` and ``gamma = 9`` (so k_c(1) = 1e4 N/m): dt = 1e-4 s is
+          then 0.49 of the symplectic-Euler bound of the stiffest spring (``dt_safety``
+          0.5), and the overlap under a bead's weight stays far below its radius;
         - ``c_bond`` from a 10 % damping ratio of the bond (``2 zeta sqrt(k m/2)``,
           0.08 N s/m); ``c_c`` from a restitution of 0.5;
         - densities: silicone core 1070 kg/m^3, glass beads 2500 kg/m^3, beads as
@@ -333,7 +333,7 @@ class SegmentConfig:
             sleeve=True, bead_layout="annulus", bead_radius=4e-3, bead_radius_spread=0.0,
             bead_density=2500.0, beads_per_node=6, membrane=False, contact_stiffness=1e3,
             restitution=0.5, friction=0.0, jamming_model="stiffness", stiffness_gain=9.0,
-            gravity=(0.0, -9.81), dt=1e-4, relax_time=0.05,
+            gravity=(0.0, -9.81), dt=1e-4, dt_safety=0.5, relax_time=0.05,
         )
 
 

@@ -73,3 +73,21 @@ def test_bad_config_names_the_field(field, value, match):
 def test_dt_above_stable_bound_is_refused():
     with pytest.raises(ValueError, match="stable bound"):
         Segment(SegmentConfig(dt=1e-3))
+
+
+def test_proposal_config_is_the_proposals_segment():
+    cfg = SegmentConfig.proposal()
+    assert (cfg.length, cfg.n_core, cfg.core_radius, cfg.core_youngs_modulus) == \
+        (0.15, 21, 5e-3, 50e3)
+    assert cfg.dx == pytest.approx(7.5e-3)
+    seg = Segment(cfg, seed=0)
+    assert seg.dt == 1e-4
+    assert len(seg.parts.beads) == 6 * 21
+    assert seg.world.radii[seg.parts.beads] == pytest.approx(4e-3)
+    # annulus rule: every bead starts within r_core + 1.5 r_b .. r_core + 3 r_b of a node
+    # (before the overlap-resolving relaxation moves them slightly)
+    k_bond = seg.world._bpar[0, 0]
+    assert k_bond == pytest.approx(cfg.EA / cfg.dx)
+    seg.set_vacuum(1.0)
+    assert seg.world.contact.stiffness == pytest.approx(1e3 * (1 + 9.0))
+    seg.run(0.01)
