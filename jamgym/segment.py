@@ -74,8 +74,8 @@ class SegmentConfig:
 
     Contacts and jamming
         contact_stiffness: normal contact stiffness per sphere contact, N/m (a 2D bead row
-            gets ``depth / (2 r_bead)`` times it). Default: chosen so that the bead overlap
-            under ``p_max`` stays near 0.3 % of the radius (<= 1 % at the peak).
+            gets ``depth / (2 r_bead)`` times it). Default: chosen so that the largest bead
+            overlap under ``p_max`` stays at most 1 % of the radius (mean about 0.3 %).
         restitution: normal coefficient of restitution of every contact.
         friction: Coulomb friction coefficient of every contact (beads, core, membrane).
         jamming_model: ``"pressure"`` (membrane vacuum) or ``"stiffness"`` (proposal).
@@ -280,12 +280,13 @@ class SegmentConfig:
             return float(self.contact_stiffness)
         if not self.sleeve:  # a bare core has nothing to touch: keep contacts soft
             return 0.25 * self.k_bond / self.row_factor
-        # mean contact force of a 2D row packing under p_max is about p (2 r) depth / 2;
-        # per sphere that is p (2 r)^2 / 2; this stiffness puts the mean overlap near
-        # 0.5 % of r in the default sleeve (measured; force chains carry up to ~3x)
+        # mean contact force of a 2D row packing under p_max is about p (2 r) depth / 2,
+        # per sphere p (2 r)^2 / 2; force chains carry up to ~4x the mean. This stiffness
+        # keeps the largest bead overlap under p_max at <= 1 % of r (measured: mean 0.27 %,
+        # max 0.7-1.0 % in tests/jamgym/test_membrane.py)
         r = self.bead_radius
         p = max(self.p_max, 1e3)
-        return p * (2 * r) ** 2 / 2 / (0.0019 * r)
+        return p * (2 * r) ** 2 / 2 / (0.00119 * r)
 
     @property
     def contact_model(self) -> ContactModel:

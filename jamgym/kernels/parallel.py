@@ -4,6 +4,10 @@ Pair forces are computed in two phases: each pair row i (owned by one thread) up
 history, sums the forces on i and stores the reaction on j per pair; then each particle j
 gathers the stored reactions through a reverse index. Summation order per particle does
 not depend on the thread count, so results are identical for any number of threads.
+
+The per-pair body is written out here as in ``contact.pair_forces`` on purpose: factoring
+it into an ``inline="always"`` helper that returns the forces as a tuple measured 1.3x
+slower for pairs and 4x slower for walls (Numba 0.68), so the hot loops stay hand-inlined.
 """
 
 from __future__ import annotations
