@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 OUT    ?= out
 
-.PHONY: demo test lint bench bench-peers install install-test clean
+.PHONY: demo test lint bench bench-peers bench-segment install install-test clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,10 @@ bench: install
 
 bench-peers: install
 	$(PY) benchmarks/peers.py
+
+bench-segment: install
+	$(PIP) install -q -e '.[bench]'
+	$(PY) benchmarks/segment.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache

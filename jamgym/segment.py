@@ -88,9 +88,10 @@ class SegmentConfig:
         tendon_offset: lateral offset of the tendon anchor at the base (along the
             left normal of the axis), m (default: the membrane radius).
         dt: time step, s (default: ``dt_safety`` times the stable bound).
-        dt_safety: fraction of the stable bound allowed, (0, 1]. The bound is that of a
-            single contact; a jammed bead touches four or more neighbours, and above about
-            0.4 the packing heats up numerically (measured bead speeds rise tenfold).
+        dt_safety: fraction of the stable bound allowed, (0, 1]; default 0.35 with a
+            sleeve, 0.9 for a bare core. The contact bound is that of a single contact; a
+            jammed bead touches four or more neighbours, and above about 0.4 the packing
+            heats up numerically (measured bead speeds rise tenfold).
         mass_scaling: factor on every particle's inertia (not its weight) to afford a
             larger time step in quasi-static work; 1 = physical.
         relax_time: duration of the damped settling run that relaxes the sleeve before
@@ -133,7 +134,7 @@ class SegmentConfig:
     gravity: tuple[float, float] = (0.0, -9.81)
     tendon_offset: float | None = None
     dt: float | None = None
-    dt_safety: float = 0.35
+    dt_safety: float | None = None
     mass_scaling: float = 1.0
     relax_time: float = 0.02
     damping_rate: float = 0.0
@@ -182,6 +183,8 @@ class SegmentConfig:
             check_real(c + "tendon_offset", self.tendon_offset)
         if self.dt is not None:
             check_real(c + "dt", self.dt, 0.0, None, lo_open=True)
+        if self.dt_safety is None:
+            object.__setattr__(self, "dt_safety", 0.35 if self.sleeve else 0.9)
         check_real(c + "dt_safety", self.dt_safety, 0.0, 1.0, lo_open=True)
         check_real(c + "mass_scaling", self.mass_scaling, 1.0, None)
         check_real(c + "relax_time", self.relax_time, 0.0, None)
@@ -601,8 +604,10 @@ class Segment:
             zeta = gamma / (2.0 * omega)
             bounds.append(2.0 / omega * (math.sqrt(1.0 + zeta * zeta) - zeta))
         if cfg.core_bending:
+            # highest bending mode of the node chain: k ~ 16 EI / dx^3 on a node mass
+            # (measured limit of a bare 50-element core: 2 sqrt(m / k) within 1 %)
             kb = 16.0 * cfg.EI / cfg.dx**3
-            bounds.append(2 * math.sqrt(0.5 * cfg.node_mass * cfg.mass_scaling / kb))
+            bounds.append(2 * math.sqrt(cfg.node_mass * cfg.mass_scaling / kb))
         saved = w.contact
         w.contact = cfg.contact_model_at(1.0)
         bounds.append(w.critical_dt)

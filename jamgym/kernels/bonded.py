@@ -67,14 +67,14 @@ def bend_forces_2d(x, f, inv, tidx, tpar):
         e2y = x[c, 1] - x[b, 1]
         cross = e1x * e2y - e1y * e2x
         dot = e1x * e2x + e1y * e2y
-        phi = math.atan2(cross, dot)
-        th = math.tan(0.5 * phi)
+        l1 = e1x * e1x + e1y * e1y
+        l2 = e2x * e2x + e2y * e2y
+        # tan(phi / 2) of the signed turning angle, without atan2 and tan
+        th = cross / (math.sqrt(l1 * l2) + dot)
         lbar = tpar[q, B_LBAR]
         ei = tpar[q, B_EI]
         # dE/dphi
         g = 2.0 * ei / lbar * (th - tpar[q, B_T0]) * (1.0 + th * th)
-        l1 = e1x * e1x + e1y * e1y
-        l2 = e2x * e2x + e2y * e2y
         # dphi/dxa = (-e1y, e1x)/|e1|^2, dphi/dxc = (-e2y, e2x)/|e2|^2, dphi/dxb = -(sum)
         gax = -e1y / l1
         gay = e1x / l1
@@ -106,8 +106,10 @@ def bend_energy_2d(x, inv, tidx, tpar):
             e1y = tpar[q, B_E1Y]
         e2x = x[c, 0] - x[b, 0]
         e2y = x[c, 1] - x[b, 1]
-        phi = math.atan2(e1x * e2y - e1y * e2x, e1x * e2x + e1y * e2y)
-        d = math.tan(0.5 * phi) - tpar[q, B_T0]
+        cross = e1x * e2y - e1y * e2x
+        dot = e1x * e2x + e1y * e2y
+        th = cross / (math.sqrt((e1x * e1x + e1y * e1y) * (e2x * e2x + e2y * e2y)) + dot)
+        d = th - tpar[q, B_T0]
         e += 2.0 * tpar[q, B_EI] / tpar[q, B_LBAR] * d * d
     return e
 

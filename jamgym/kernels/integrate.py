@@ -139,7 +139,8 @@ def compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhi
         t[i, 0] = 0.0
         t[i, 1] = 0.0
         t[i, 2] = 0.0
-    pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f, t)
+    if start[x.shape[0]] > 0:
+        pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f, t)
     if wp.shape[0] > 0:
         wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t)
 
