@@ -126,7 +126,7 @@ def _plot_configs(runs: list[Run], title: str, path: Path) -> None:
 def _plot_centrelines(runs: list[Run], title: str, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(8, 5))
     styles = {0.0: "-", 1.0: "--"}
     for run in runs:
         cmap = plt.get_cmap("viridis" if run.vacuum == 0 else "plasma")
@@ -137,8 +137,9 @@ def _plot_centrelines(runs: list[Run], title: str, path: Path) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x, m")
     ax.set_ylabel("y, m")
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title(f"{title}: core centreline snapshots (solid vented, dashed jammed)")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    ax.set_title(f"{title}: core centreline snapshots\n(solid vented, dashed jammed)",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -151,7 +152,6 @@ def _plot_tip(runs: list[Run], title: str, path: Path) -> None:
     for run in runs:
         ax.plot(run.times, 1e3 * run.tip, label=f"v = {run.vacuum:g}")
     ax.set_xlabel("time after loading, s")
-    ax.set_ylabel("tip displacement along -normal... , mm".replace("along -normal... ,", ","))
     ax.set_ylabel("tip transverse displacement, mm")
     ax.legend()
     ax.grid(alpha=0.3)
