@@ -83,6 +83,21 @@ class SegmentConfig:
         stiffness_gain: gamma of ``k_c(v) = k_base (1 + gamma v)`` (stiffness model).
         depth: out-of-plane depth of the planar slice, m (default: outer diameter).
 
+    Physical defaults (``SegmentConfig()``) and where they come from
+        - Hanging segment (axis along gravity), L = 15 cm, 21 nodes, r_core = 5 mm as in
+          the proposal. The proposal's 50 kPa core would be crushed by 80 kPa of vacuum,
+          so the default core is a firmer platinum silicone, E = 1 MPa (Dragon Skin 30 is
+          about 0.6-1 MPa; Marechal et al., Soft Robotics 8, 2021), 1070 kg/m^3.
+        - Sleeve: soda-lime glass beads, 4 mm diameter +-10 %, 2500 kg/m^3, friction
+          0.4 (dry glass 0.3-0.5), restitution 0.3. The layer is 8 mm thick (two bead
+          layers), filled at an area fraction of 0.74 (the strip jams near 0.76).
+          Glass beads or ground coffee fill jamming grippers and continuum segments
+          (Brown et al., PNAS 107, 2010; Cheng et al., ICRA 2012; Ranzani et al.,
+          Bioinspir. Biomim. 10, 2015).
+        - Membrane: natural latex, E = 1.4 MPa, 0.5 mm wall (latex balloons and
+          sleeves, the membranes of those devices).
+        - Vacuum: p_max = 80 kPa, a typical laboratory vacuum (70-90 kPa).
+
     Loads and time stepping
         gravity: gravitational acceleration, m/s^2 (2 components).
         tendon_offset: lateral offset of the tendon anchor at the base (along the
@@ -197,10 +212,6 @@ class SegmentConfig:
                     f"{c}sleeve_thickness={self.sleeve_thickness!r} must be at least one bead "
                     f"diameter ({2 * self.bead_radius * (1 + self.bead_radius_spread):.4g} m) "
                     "for bead_layout='packed'")
-        dx = self.length / (self.n_core - 1)
-        if self.sleeve and self.membrane and self.membrane_radius_m * 2 > 1e3 * self.length:
-            raise ValueError(f"{c}sleeve is unreasonably wide for the segment length")
-        del dx
 
     # ----------------------------------------------------------------- derived quantities
     @property
