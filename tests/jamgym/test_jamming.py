@@ -1,0 +1,103 @@
+"""Jamming behaviour measured quasi-statically (:mod:`jamgym.measure`).
+
+* The tip-stiffness protocol recovers Euler-Bernoulli ``3 E I / L^3`` on the bare core.
+* The default (hanging, pressure-jammed) segment stiffens monotonically with vacuum; the
+  jammed/vented ratio is printed and recorded for comparison with the 2-8x reported for
+  granular-jamming devices (not asserted).
+* Shape locking: bend with the tendon, jam, release. The vented segment springs back.
+  The jammed default segment does NOT keep half of its bend (strict xfail, see below).
+
+Every measurement uses background viscous damping (``damping_rate = 20 /s``, the
+:mod:`jamgym.measure` default) for quasi-static settling, and equilibrium windows
+(drift of the window-averaged tip position and translational kinetic energy / elastic
+energy) rather than single instants.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from jamgym import SegmentConfig
+from jamgym.measure import shape_locking_sweep, tip_stiffness
+
+pytestmark = pytest.mark.slow
+
+LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
+TENSION = 1.0  # N: bends the vented hanging segment's tip ~20 mm
+PUBLISHED_RATIO = (2.0, 8.0)  # jammed/vented stiffness of granular-jamming devices
+
+
+def test_bare_core_tip_stiffness_is_3EI_over_L3():
+    cfg = SegmentConfig(sleeve=False, axis=(1.0, 0.0), gravity=(0.0, 0.0))
+    k_theory = 3.0 * cfg.EI / cfg.length**3
+    # 2 mN: tip deflection 4.6 mm (3 % of L), so the elastica's stiffening is ~1e-4
+    res = tip_stiffness(cfg, 0.0, load=2e-3)
+    assert res.converged
+    assert res.stiffness == pytest.approx(k_theory, rel=0.02)
+    assert res.relative_err < 0.005
+    # a pure function of its arguments (cacheable): the same call gives the same result
+    assert tip_stiffness(cfg, 0.0, load=2e-3) == res
+
+
+@pytest.fixture(scope="module")
+def stiffness_sweep():
+    cfg = SegmentConfig()
+    return {v: tip_stiffness(cfg, v, seed=0) for v in LEVELS}
+
+
+def test_tip_stiffness_rises_monotonically_with_vacuum(stiffness_sweep, record_property):
+    res = stiffness_sweep
+    lines = ["vacuum   k (N/m)        +-       fit residual (um)   settle (s)"]
+    for v, r in res.items():
+        lines.append(f"{v:6.2f} {r.stiffness:10.4g} {r.stiffness_err:10.2g}   "
+                     f"{max(abs(e) for e in r.fit_residuals) * 1e6:12.3g}   "
+                     f"{', '.join(f'{w.settle_time:.2f}' for w in r.windows)}")
+    ratio = res[1.0].stiffness / res[0.0].stiffness
+    lo, hi = PUBLISHED_RATIO
+    lines.append(f"jammed/vented ratio {ratio:.3g} (published for granular-jamming devices: "
+                 f"{lo:g}-{hi:g}x; {'inside' if lo <= ratio <= hi else 'outside'} that range)")
+    print("\n" + "\n".join(lines))
+    record_property("stiffness_N_per_m", {v: r.stiffness for v, r in res.items()})
+    record_property("jammed_vented_ratio", ratio)
+    for v, r in res.items():
+        assert r.converged, f"v={v}: equilibrium not reached: {r.windows}"
+    ks = [res[v].stiffness for v in LEVELS]
+    assert all(ks[i + 1] > ks[i] for i in range(len(ks) - 1)), ks
+
+
+@pytest.fixture(scope="module")
+def shape_lock():
+    vented, jammed = shape_locking_sweep(SegmentConfig(), TENSION, (0.0, 1.0), seed=0)
+    for r in (vented, jammed):
+        print(f"\nshape locking v={r.vacuum:g}: rest {r.rest * 1e3:.2f} mm, bent "
+              f"{r.bent * 1e3:.2f} mm, locked {r.locked * 1e3:.2f} mm, released "
+              f"{r.released * 1e3:.2f} mm: bend {r.bend * 1e3:.2f} mm, kept "
+              f"{r.kept * 1e3:.2f} mm ({r.kept_fraction:.1%})"
+              + ("" if r.error is None else f"; stopped: {r.error}"))
+    return vented, jammed
+
+
+def test_tendon_bends_the_vented_segment(shape_lock):
+    vented, jammed = shape_lock
+    assert vented.converged, [(w.settle_time, w.drift, w.tol, w.ke_ratio) for w in vented.windows]
+    assert jammed.bend == vented.bend  # the same bent state for both
+    assert 15e-3 <= vented.bend <= 30e-3
+
+
+def test_vented_segment_springs_back(shape_lock):
+    vented, _ = shape_lock
+    assert vented.kept_fraction < 0.5
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "hanging default: the jammed segment does not keep its bend. Vented, the sleeve slumps "
+    "under gravity (the planar membrane lines have no hoop stiffness and balloon to ~2x the "
+    "radius; all beads sit in the lower 40 % of the sleeve); the vacuum ramp then collapses "
+    "the empty membrane onto the core (membrane nodes ~20 m/s, at times past the 50 m/s "
+    "divergence guard) and drives the tip back past straight (seed 0: 18.6 -> -5.2 mm) "
+    "before the release. Evidence and proposed model changes: the measure.py report."))
+def test_jammed_segment_keeps_half_of_its_bend(shape_lock):
+    _, jammed = shape_lock
+    assert jammed.error is None, jammed.error
+    assert jammed.converged
+    assert jammed.kept_fraction >= 0.5
