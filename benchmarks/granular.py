@@ -199,11 +199,14 @@ def run_case(n: int, steps: int, dim: int = 3, skin: float = SKIN, sort: bool = 
     chunk_s = []
     chunk_reb = []
     loop = 0.0
+    cpu = 0.0
     for c in chunk_steps:
         r0 = w.rebuilds
         t = time.perf_counter()
+        tc = time.process_time()
         w.step(c)
         dt_c = time.perf_counter() - t
+        cpu += time.process_time() - tc
         loop += dt_c
         chunk_s.append(dt_c)
         chunk_reb.append(w.rebuilds - r0)
@@ -221,8 +224,11 @@ def run_case(n: int, steps: int, dim: int = 3, skin: float = SKIN, sort: bool = 
     ke_t = float(0.5 * (m * (vel**2).sum(axis=1)).sum())
     return {
         "code": "jamgym", "dim": dim, "N": n, "steps": steps, "dt": DT, "skin": skin,
-        "sort": sort, "integrator": integrator,
+        "sort": sort, "integrator": integrator, "parallel": getattr(w, "parallel", None),
         "loop_s": loop, "setup_s": setup_s,
+        # process CPU time of the loop: cpu/loop well below 1 (threads=1) means this run
+        # was descheduled by other work on the machine and its rate is pessimistic
+        "loop_cpu_s": cpu, "cpu_fraction": cpu / loop,
         "particle_steps_per_s": n * steps / loop,
         "us_per_particle_step": 1e6 * loop / (n * steps),
         "rebuilds": int(w.rebuilds),
@@ -337,6 +343,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--threads", type=int, default=1,
                     help="numba.set_num_threads(K); World(parallel=True) if K > 1 and "
                          "World has that argument")
+    ap.add_argument("--parallel", default="auto", choices=("auto", "on", "off"),
+                    help="World(parallel=...): auto = on when --threads > 1; 'on' with "
+                         "--threads 1 times the parallel kernels on one thread")
     ap.add_argument("--skin", type=float, default=SKIN, help="Verlet skin, m (0.5 mm)")
     ap.add_argument("--no-sort", action="store_true", help="World(sort=False)")
     ap.add_argument("--integrator", default="euler", choices=("euler", "verlet"))
@@ -358,7 +367,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     numba.set_num_threads(a.threads)
     has_parallel = "parallel" in inspect.signature(World).parameters
-    parallel = (a.threads > 1) if has_parallel else None
+    want = {"auto": a.threads > 1, "on": True, "off": False}[a.parallel]
+    parallel = want if has_parallel else None
     result: dict = {
         "benchmark": "granular peer case (shared/bench/peers/README.md)",
         "dim": a.dim, "threads": a.threads, "numba_threads": numba.get_num_threads(),

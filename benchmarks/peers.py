@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -176,14 +177,19 @@ def run_peer(code: str, binary: str, work: str, n: int, steps: int, tag: str) ->
            "-var", "tag", tag, "-log", log, "-nocite", "-screen", "none"]
     run_dir = os.path.join(work, "run")
     load0 = os.getloadavg()[0]
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     r = subprocess.run(cmd, cwd=run_dir, env=one_core_env(), capture_output=True, text=True)
     wall = time.perf_counter() - t
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     if r.returncode != 0:
         raise RuntimeError(f"{code} N={n} failed ({r.returncode}): {r.stderr[-2000:]}\n"
                            f"see {os.path.join(run_dir, log)}")
     rec = parse_log(os.path.join(run_dir, log))
-    rec.update(code=code, N=n, wall_s=wall, log=os.path.normpath(os.path.join(run_dir, log)),
+    # whole-process CPU / wall (set-up and dump included): well below 1 = descheduled
+    rec.update(code=code, N=n, wall_s=wall, process_cpu_s=cpu, cpu_fraction=cpu / wall,
+               log=os.path.normpath(os.path.join(run_dir, log)),
                command=" ".join(cmd), loadavg_1min=[load0, os.getloadavg()[0]])
     rec["particle_steps_per_s"] = n * rec["steps"] / rec["loop_s"]
     dump = os.path.join(work, "results", f"final_{code}_{n}_{tag}.dump")
@@ -223,7 +229,8 @@ def summary(recs: list[dict]) -> dict:
             "max_height", "breakdown_s", "log", "jamgym_source")
     s = {"particle_steps_per_s": best["particle_steps_per_s"],
          "median_particle_steps_per_s": float(np.median(rates)),
-         "repeat_rates": rates}
+         "repeat_rates": rates,
+         "repeat_cpu_fractions": [r.get("cpu_fraction") for r in recs]}
     s.update({k: best[k] for k in keep if k in best})
     return s
 

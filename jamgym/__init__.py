@@ -14,3 +14,18 @@ __version__ = "0.1.0"
 __all__ = ["World", "ContactModel", "Contacts", "SimulationError", "Segment", "SegmentConfig",
            "Box", "JammingResult", "PackingResult", "jamming_point", "random_packing",
            "__version__"]
+
+# Gymnasium registration (string entry points only: importing jamgym never imports the envs
+# package, and jamgym works without gymnasium installed).
+try:
+    import gymnasium as _gymnasium
+except ImportError:  # pragma: no cover - gymnasium is a dependency, but keep the core usable
+    _gymnasium = None
+if _gymnasium is not None and "JamSegment-v0" not in _gymnasium.registry:
+    _gymnasium.register(
+        id="JamSegment-v0",
+        entry_point="envs.jam_segment:JamSegmentEnv",
+        max_episode_steps=100,  # = envs.jam_segment.DEFAULT_EPISODE_LENGTH
+        vector_entry_point=None,
+    )
+del _gymnasium

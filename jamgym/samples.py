@@ -350,6 +350,7 @@ def stress_budget(world: World, beads, membrane, depth: float) -> StressBudget:
     e = x[bidx[:, 1]] - x[bidx[:, 0]]
     ln = np.linalg.norm(e, axis=1)
     tension = bpar[:, 0] * (ln - bpar[:, 2])
+    tension = np.where((bpar[:, 3] > 0) & (ln < bpar[:, 2]), 0.0, tension)
     t_bonds = np.einsum("m,ma,mb->ab", tension / ln, e, e)
     # residual: the net force on each particle (about the loop centroid)
     x0 = x[nodes].mean(axis=0)

@@ -71,6 +71,11 @@ class SegmentConfig:
         membrane_node_mass_ratio: inertia of membrane and cap nodes as a fraction of a
             mean bead row's mass (a named mass scaling: latex, 930 kg/m^3, is far lighter and
             would force a much smaller time step). Their weight stays the latex's.
+        membrane_hoop: give the membrane the hoop stiffness of the tube it stands for:
+            each membrane node is tied to the nearest core node by a tension-only spring
+            ``E t l depth / R^2`` (a tube of radius R resists swelling by ``E t / R^2``
+            per area; two planar membrane lines alone would balloon under the beads'
+            weight).
 
     Contacts and jamming
         contact_stiffness: normal contact stiffness per sphere contact, N/m (a 2D bead row
@@ -137,6 +142,7 @@ class SegmentConfig:
     membrane_thickness: float = 5e-4
     membrane_node_radius: float | None = None
     membrane_node_mass_ratio: float = 1.0
+    membrane_hoop: bool = True
 
     contact_stiffness: float | None = None
     restitution: float = 0.3
@@ -512,6 +518,14 @@ class Segment:
         chain_l = np.concatenate([[tip[-1]], left, [base[-1]]])
         for ch in (chain_r, chain_l):
             w.add_bonds(np.stack([ch[:-1], ch[1:]], axis=1), k_mem, c_mem)
+        if cfg.membrane_hoop:
+            k_hoop = cfg.membrane_youngs_modulus * cfg.membrane_thickness * (L / ns) \
+                * cfg.depth_m / R**2
+            s_core = np.arange(cfg.n_core) * cfg.dx
+            s_mem = np.concatenate([s, s[::-1]])
+            nearest = core[np.argmin(np.abs(s_core[None, :] - s_mem[:, None]), axis=1)]
+            w.add_bonds(np.stack([np.concatenate([right, left]), nearest], axis=1), k_hoop,
+                        0.0, exclude_contact=False, tension_only=True)
         # the closed counter-clockwise loop: right line (base -> tip), up the tip cap,
         # left line (tip -> base), down the base cap
         loop = np.concatenate([right, tip, left, base])

@@ -150,7 +150,7 @@ class World:
         self._excl = np.zeros((0, 2), dtype=np.int64)
         # bonded tables (user indices); see kernels/bonded.py
         self._bidx = np.zeros((0, 2), dtype=np.int64)
-        self._bpar = np.zeros((0, 3))
+        self._bpar = np.zeros((0, 4))  # k, c, L0, tension-only flag
         self._tidx = np.zeros((0, 3), dtype=np.int64)
         self._tpar = np.zeros((0, 5))
         self._pidx = np.zeros((0, 2), dtype=np.int64)
@@ -429,7 +429,7 @@ class World:
 
     # ------------------------------------------------------------------ bonded interactions
     def add_bonds(self, pairs, stiffness, damping=0.0, rest_length=None,
-                  exclude_contact: bool = True) -> np.ndarray:
+                  exclude_contact: bool = True, tension_only: bool = False) -> np.ndarray:
         """Add Kelvin-Voigt bonds ``F = (k (l - L0) + c dl/dt) e`` between particle pairs.
 
         Args:
@@ -438,6 +438,7 @@ class World:
             damping: c, N s/m (scalar or (m,)).
             rest_length: L0, m (default: the current distance).
             exclude_contact: bonded particles do not also touch by contact.
+            tension_only: the bond pulls but never pushes (a cable or a slack membrane).
         Returns the bond indices.
         """
         p = self._pairs("pairs", pairs, 2)
@@ -453,7 +454,8 @@ class World:
             raise ValueError("add_bonds: bonded particles must not coincide (rest length 0)")
         b0 = len(self._bidx)
         self._bidx = np.concatenate([self._bidx, p])
-        self._bpar = np.concatenate([self._bpar, np.stack([k, c, l0], axis=1)])
+        flag = np.full(m, 1.0 if tension_only else 0.0)
+        self._bpar = np.concatenate([self._bpar, np.stack([k, c, l0, flag], axis=1)])
         if exclude_contact:
             self.exclude_pairs(p)
         self._have_forces = False
@@ -585,7 +587,9 @@ class World:
 
         x = self._user(self._x)
         d = np.linalg.norm(x[self._bidx[:, 1]] - x[self._bidx[:, 0]], axis=1)
-        e_bond = float(0.5 * (self._bpar[:, 0] * (d - self._bpar[:, 2]) ** 2).sum())
+        stretch = d - self._bpar[:, 2]
+        stretch = np.where((self._bpar[:, 3] > 0) & (stretch < 0), 0.0, stretch)
+        e_bond = float(0.5 * (self._bpar[:, 0] * stretch**2).sum())
         ident = np.arange(self.n, dtype=np.int64)
         e_bend = float(bend_energy_2d(x, ident, self._tidx, self._tpar)) if len(self._tidx) \
             else 0.0

@@ -21,7 +21,8 @@ B_EI, B_LBAR, B_T0, B_E1X, B_E1Y = range(5)
 def bond_forces(x, v, f, inv, bidx, bpar):
     """Kelvin-Voigt bonds: ``F = (k (l - L0) + c dl/dt) e`` pulling i toward j.
 
-    ``bpar[b] = (k N/m, c N s/m, L0 m)``.
+    ``bpar[b] = (k N/m, c N s/m, L0 m, tension-only flag)``; a tension-only bond exerts
+    nothing while shorter than L0.
     """
     for b in range(bidx.shape[0]):
         i = inv[bidx[b, 0]]
@@ -30,6 +31,8 @@ def bond_forces(x, v, f, inv, bidx, bpar):
         dy = x[j, 1] - x[i, 1]
         dz = x[j, 2] - x[i, 2]
         ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if bpar[b, 3] != 0.0 and ln < bpar[b, 2]:
+            continue
         ex = dx / ln
         ey = dy / ln
         ez = dz / ln

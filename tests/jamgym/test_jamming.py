@@ -5,7 +5,9 @@
   jammed/vented ratio is printed and recorded for comparison with the 2-8x reported for
   granular-jamming devices (not asserted).
 * Shape locking: bend with the tendon, jam, release. The vented segment springs back.
-  The jammed default segment does NOT keep half of its bend (strict xfail, see below).
+  The jammed default segment keeps at least half of its bend (with the membrane's hoop
+  stiffness, ``SegmentConfig.membrane_hoop``; without it the vented sleeve slumps into a
+  balloon and the vacuum collapses the empty membrane onto the core).
 
 Every measurement uses background viscous damping (``damping_rate = 20 /s``, the
 :mod:`jamgym.measure` default) for quasi-static settling, and equilibrium windows
@@ -89,13 +91,6 @@ def test_vented_segment_springs_back(shape_lock):
     assert vented.kept_fraction < 0.5
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "hanging default: the jammed segment does not keep its bend. Vented, the sleeve slumps "
-    "under gravity (the planar membrane lines have no hoop stiffness and balloon to ~2x the "
-    "radius; all beads sit in the lower 40 % of the sleeve); the vacuum ramp then collapses "
-    "the empty membrane onto the core (membrane nodes ~20 m/s, at times past the 50 m/s "
-    "divergence guard) and drives the tip back past straight (seed 0: 18.6 -> -5.2 mm) "
-    "before the release. Evidence and proposed model changes: the measure.py report."))
 def test_jammed_segment_keeps_half_of_its_bend(shape_lock):
     _, jammed = shape_lock
     assert jammed.error is None, jammed.error

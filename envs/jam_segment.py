@@ -1,0 +1,652 @@
+"""``JamSegment-v0``: hold a bent shape with a tendon and the vacuum, then keep it under a payload.
+
+See :class:`JamSegmentEnv` for the specification (spaces, reward, episode, arguments).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from jamgym import Segment, SegmentConfig, SimulationError
+from jamgym._checks import check_choice, check_int, check_real
+
+__all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH"]
+
+DEFAULT_EPISODE_LENGTH = 100
+"""Control steps per episode; the registered ``max_episode_steps`` equals it."""
+
+#: damping rate (1/s) of the settling runs that make the starting state and the targets:
+#: near critical for the vented hanging segment's first (pendulum-like) mode, ~8-9 rad/s
+SETTLE_DAMPING = 20.0
+#: velocities are observed as the distance (in units of L) covered in this time, s
+VELOCITY_TIME = 0.1
+#: bounds of the observed positions (units of L) and velocities (see VELOCITY_TIME)
+POSITION_BOUND = 2.0
+VELOCITY_BOUND = 10.0
+#: per-step shape error and payload deflection are capped here (units of L) in the reward
+ERROR_CAP = 2.0
+
+#: the weighted reward terms in ``info``; the reward is their sum
+_WEIGHTED = ("reward_shape", "reward_payload", "reward_actuation", "reward_vacuum",
+             "reward_unstable")
+
+_DEFAULT_MAX_ACTUATION = {"tendon": 1.5, "tip_force": 0.2}
+
+# Process-wide caches, shared by every env of the same segment (configuration and packing
+# seed): the settled starting state, and the target centrelines (the settled, vented
+# segment under a fixed actuation). Both are pure functions of their keys.
+_START_CACHE: dict[tuple, dict] = {}
+_TARGET_CACHE: dict[tuple, np.ndarray] = {}
+
+
+def _check_range(name: str, value, lo: float, hi: float | None) -> tuple[float, float]:
+    try:
+        a, b = value
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a pair (low, high), got {value!r}") from None
+    a = check_real(f"{name}[0]", a, lo, hi)
+    b = check_real(f"{name}[1]", b, lo, hi)
+    if a > b:
+        raise ValueError(f"{name}={tuple(value)!r} must have low <= high")
+    return (a, b)
+
+
+class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Shape holding with a planar granular-jamming segment.
+
+    ## Description
+
+    A 15 cm soft segment (:class:`jamgym.Segment`: an elastic core in a sleeve of glass
+    beads closed by a latex membrane) hangs from its clamped base. A tendon from the tip to
+    an anchor beside the base (on the segment's ``+normal`` side) bends it; vacuum in the
+    membrane jams the beads and stiffens it. Each episode asks for a bent target shape,
+    reached by the same segment in a previous (cached) simulation, and hangs a payload of
+    sampled mass at the tip at a sampled time: the agent must bend the segment to the target
+    and keep it there, cheaply, when the payload comes. Jamming locks the shape, so that the
+    tendon can be released.
+
+    ## Action Space
+
+    ``Box(0, 1, (2,), float32)`` (values outside are clipped):
+
+    | Num | Action                | Min | Max | Unit                                   |
+    |-----|-----------------------|-----|-----|----------------------------------------|
+    | 0   | vacuum command ``u``  | 0   | 1   | fraction of ``config.p_max``           |
+    | 1   | actuation ``a``       | 0   | 1   | fraction of ``max_actuation`` (N)      |
+
+    The actual vacuum ``v`` follows the command through a first-order lag of time constant
+    ``vacuum_time_constant``, integrated exactly (``v <- u + (v - u) exp(-h / tau)``) over
+    sub-intervals ``h`` of at most ``tau / 8`` of the control step, each holding the exact
+    mean of the exponential over it. The actuation is held for the whole control step:
+    ``actuation="tendon"`` sets the tendon tension ``a * max_actuation``;
+    ``actuation="tip_force"`` pushes the tip with ``a * max_actuation`` along the fixed rest
+    normal. The physics runs ``round(control_period / config.dt)`` segment time steps per
+    control step.
+
+    ## Observation Space
+
+    A bounded ``float32`` ``Box``. Positions are relative to the base and expressed in the
+    rest frame of the segment (component 0 along the rest axis, component 1 along its
+    normal), in units of ``L = config.length``; the base node (clamped) is left out, so each
+    centreline has ``n = config.n_core - 1`` points. Every value is clipped to its bounds.
+    :attr:`observation_structure` maps each name to its slice:
+
+    | Name           | Size  | Bounds        | Meaning                                       |
+    |----------------|-------|---------------|-----------------------------------------------|
+    | ``positions``  | 2 n   | [-2, 2]       | core centreline, (x_i - x_base) / L           |
+    | ``velocities`` | 2 n   | [-10, 10]     | core velocities times 0.1 s, / L              |
+    | ``vacuum``     | 1     | [0, 1]        | actual vacuum level ``v``                     |
+    | ``last_action``| 2     | [0, 1]        | the previous action (zeros after reset)       |
+    | ``target``     | 2 n   | [-2, 2]       | target centreline / L (same frame)            |
+    | ``time``       | 1     | [0, 1]        | control step / ``episode_length``             |
+    | ``payload``    | 1     | [0, 1]        | hung payload / ``payload_range[1]``; only     |
+    |                |       |               | with ``observe_payload=True``                 |
+
+    With the default segment (21 core nodes) the observation has 124 entries (125 with the
+    payload).
+
+    ## Rewards
+
+    Each step, with the state at the end of the control step,
+
+    ``r = -(w_shape e_shape + w_payload e_payload + w_act a^2 + w_vac v)``
+
+    - ``e_shape``: RMS distance between the core centreline and the target over all free
+      core nodes (not the tip alone), in units of ``L`` (capped at 2);
+    - ``e_payload``: distance of the tip from where it was when the payload was hung, in
+      units of ``L`` (0 before; capped at 2);
+    - ``a^2``: actuation cost (``a`` the actuation fraction); ``v``: the actual vacuum.
+
+    ``info`` reports each raw term (``shape_error``, ``payload_deflection``,
+    ``actuation_cost``, ``vacuum_cost``) and each weighted term (``reward_shape``,
+    ``reward_payload``, ``reward_actuation``, ``reward_vacuum``, ``reward_unstable``; they
+    sum to the reward). A step that ends the episode as unstable gets only
+    ``reward_unstable = -c_max (episode_length - k)``, where
+    ``c_max = 2 w_shape + 2 w_payload + w_act + w_vac`` is the largest per-step cost and
+    ``k`` the number of steps taken before it, so that diverging never pays (its raw terms
+    in ``info`` are those of the last good step).
+
+    ## Starting State
+
+    The segment at rest: vented, unloaded, settled under gravity (``settle_time`` of damped
+    motion after construction), the same state every episode (restored bit for bit). Per
+    episode ``reset`` samples, from ``self.np_random``: the target (uniformly one of the
+    ``len(target_actuations)`` cached target shapes), the payload mass (uniform in
+    ``payload_range``) and the payload time (uniform in ``payload_time_range``, as a fraction
+    of ``episode_length``; the payload is hung at the start of control step
+    ``ceil(fraction * episode_length)``).
+
+    Targets: target ``j`` is the settled centreline of the vented segment under the constant
+    actuation ``target_actuations[j] * max_actuation`` (damped settling, no payload), so it
+    is a shape this segment takes. It is simulated once per process the first time it is
+    sampled (about 5 s of wall time for the default segment) and cached for every env of the
+    same segment. Default targets (0.6, 0.9 and 1.2 N of tendon): tip 9.4, 15.4 and 27.8 mm
+    off the axis.
+
+    ``reset(options=...)`` accepts ``target_index`` (int), ``payload_mass`` (kg) and
+    ``payload_fraction`` (fraction of the episode) to fix these draws (the random draws are
+    still made, so the generator advances the same way).
+
+    ## Episode End
+
+    - Termination: the simulation diverges (:class:`jamgym.SimulationError`) or yields a
+      non-finite value. ``info["unstable"]`` is then ``True`` (``False`` on every other
+      step), ``info["error"]`` says why, the observation is the last finite one and the
+      reward is the penalty above; call ``reset`` next.
+    - Truncation: after ``episode_length`` control steps (the env truncates itself; the
+      registered ``TimeLimit`` has the same default ``max_episode_steps``).
+
+    ## Arguments
+
+    ``gymnasium.make("jamgym:JamSegment-v0", **kwargs)`` or ``JamSegmentEnv(**kwargs)``:
+
+    | Argument               | Default          | Meaning                                     |
+    |------------------------|------------------|---------------------------------------------|
+    | ``config``             | SegmentConfig()  | the segment (:class:`jamgym.SegmentConfig`) |
+    | ``control_period``     | 0.02             | s per control step, >= ``config`` dt        |
+    | ``episode_length``     | 100              | control steps per episode                   |
+    | ``payload_range``      | (0.01, 0.05)     | payload mass range, kg                      |
+    | ``payload_time_range`` | (0.4, 0.6)       | payload time range, fraction of the episode |
+    | ``shape_weight``       | 1.0              | ``w_shape``                                 |
+    | ``payload_weight``     | 1.0              | ``w_payload``                               |
+    | ``actuation_weight``   | 0.05             | ``w_act``                                   |
+    | ``vacuum_weight``      | 0.01             | ``w_vac``                                   |
+    | ``actuation``          | "tendon"         | ``"tendon"`` or ``"tip_force"``             |
+    | ``max_actuation``      | 1.5 / 0.2        | N at ``a = 1`` (tendon / tip force default) |
+    | ``vacuum_time_constant``| 0.15            | s, pneumatic lag of the vacuum (0: none)    |
+    | ``target_actuations``  | (0.4, 0.6, 0.8)  | actuation fractions of the target shapes    |
+    | ``settle_time``        | 0.4              | s of damped settling for the start state    |
+    | ``segment_seed``       | 0                | seed of the bead packing                    |
+    | ``observe_payload``    | False            | append the hung payload to the observation  |
+    | ``render_mode``        | None             | ``None`` or ``"rgb_array"``                 |
+
+    Defaults: the tendon maximum, 1.5 N, stays below the tension that folds the hanging
+    default segment up toward its base (1.6 N does, measured); the tip-force maximum, 0.2 N,
+    is the figures' tip load. ``settle_time`` = 0.4 s: the vented beads have finished
+    slumping after 0.3 s (measured).
+
+    The vacuum time constant is an estimate, not a measurement: vacuum-driven jamming
+    grippers and jamming continuum segments on short vacuum lines (e.g. Brown et al., PNAS
+    107, 2010; Cheng et al., ICRA 2012; Ranzani et al., Bioinspir. Biomim. 10, 2015) jam and
+    unjam on the order of a few tenths of a second, which for a bag of a few tens of
+    millilitres we read as a first-order time constant of about 0.1-0.3 s; 0.15 s is taken
+    in that range.
+
+    ## Version History
+
+    | Version | Change          |
+    |---------|-----------------|
+    | v0      | Initial version |
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        config: SegmentConfig | None = None,
+        *,
+        control_period: float = 0.02,
+        episode_length: int = DEFAULT_EPISODE_LENGTH,
+        payload_range: tuple[float, float] = (0.01, 0.05),
+        payload_time_range: tuple[float, float] = (0.4, 0.6),
+        shape_weight: float = 1.0,
+        payload_weight: float = 1.0,
+        actuation_weight: float = 0.05,
+        vacuum_weight: float = 0.01,
+        actuation: str = "tendon",
+        max_actuation: float | None = None,
+        vacuum_time_constant: float = 0.15,
+        target_actuations: tuple[float, ...] = (0.4, 0.6, 0.8),
+        settle_time: float = 0.4,
+        segment_seed: int = 0,
+        observe_payload: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        cfg = SegmentConfig() if config is None else config
+        if not isinstance(cfg, SegmentConfig):
+            raise TypeError(f"config must be a jamgym.SegmentConfig, got {type(cfg).__name__}")
+        self.config = cfg
+        self.control_period = check_real("control_period", control_period, 0.0, None,
+                                         lo_open=True)
+        self.episode_length = check_int("episode_length", episode_length, 1, None)
+        self.payload_range = _check_range("payload_range", payload_range, 0.0, None)
+        self.payload_time_range = _check_range("payload_time_range", payload_time_range,
+                                               0.0, 1.0)
+        self.shape_weight = check_real("shape_weight", shape_weight, 0.0, None)
+        self.payload_weight = check_real("payload_weight", payload_weight, 0.0, None)
+        self.actuation_weight = check_real("actuation_weight", actuation_weight, 0.0, None)
+        self.vacuum_weight = check_real("vacuum_weight", vacuum_weight, 0.0, None)
+        self.actuation = check_choice("actuation", actuation, ("tendon", "tip_force"))
+        self.max_actuation = check_real(
+            "max_actuation",
+            _DEFAULT_MAX_ACTUATION[actuation] if max_actuation is None else max_actuation,
+            0.0, None, lo_open=True)
+        self.vacuum_time_constant = check_real("vacuum_time_constant", vacuum_time_constant,
+                                               0.0, None)
+        if isinstance(target_actuations, (str, bytes)) or not hasattr(target_actuations,
+                                                                       "__len__"):
+            raise TypeError("target_actuations must be a sequence of fractions in [0, 1], "
+                            f"got {target_actuations!r}")
+        if len(target_actuations) == 0:
+            raise ValueError("target_actuations must hold at least one fraction in [0, 1], "
+                             "got an empty sequence")
+        self.target_actuations = tuple(check_real(f"target_actuations[{i}]", f, 0.0, 1.0)
+                                       for i, f in enumerate(target_actuations))
+        self.settle_time = check_real("settle_time", settle_time, 0.0, None)
+        self.segment_seed = check_int("segment_seed", segment_seed, 0, None)
+        if not isinstance(observe_payload, (bool, np.bool_)):
+            raise TypeError(f"observe_payload must be a bool, got {observe_payload!r}")
+        self.observe_payload = bool(observe_payload)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is not one of None, "
+                             + ", ".join(map(repr, self.metadata["render_modes"])))
+        self.render_mode = render_mode
+        self._kwargs = dict(
+            config=cfg, control_period=control_period, episode_length=episode_length,
+            payload_range=payload_range, payload_time_range=payload_time_range,
+            shape_weight=shape_weight, payload_weight=payload_weight,
+            actuation_weight=actuation_weight, vacuum_weight=vacuum_weight,
+            actuation=actuation, max_actuation=max_actuation,
+            vacuum_time_constant=vacuum_time_constant, target_actuations=target_actuations,
+            settle_time=settle_time, segment_seed=segment_seed,
+            observe_payload=observe_payload, render_mode=render_mode)
+
+        # the segment, built once; its settled state is the start of every episode
+        self.segment = seg = Segment(cfg, seed=self.segment_seed)
+        if self.control_period < seg.dt:
+            raise ValueError(f"control_period={control_period!r} is outside the valid range "
+                             f"[{seg.dt:.4g}, inf) (at least one segment time step, "
+                             f"config dt = {seg.dt:.4g} s)")
+        self._n_sub = max(1, int(round(self.control_period / seg.dt)))
+        self._period = self._n_sub * seg.dt  # the simulated control period, s
+        self._n_chunks = 1 if self.vacuum_time_constant == 0 else \
+            max(1, math.ceil(8.0 * self._period / self.vacuum_time_constant))
+        self._chunk_steps = np.diff(np.linspace(0, self._n_sub, self._n_chunks + 1)
+                                    .round().astype(np.int64))
+        self._chunk_steps = self._chunk_steps[self._chunk_steps > 0]
+        self._segment_key = (cfg, self.segment_seed, self.settle_time)
+        self._start_state = self._settled_state()
+        self._axis = np.asarray(cfg.axis, dtype=float)
+        self._nrm = seg.normal
+        self._frame = np.stack([self._axis, self._nrm], axis=1)  # world -> (s, n) columns
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._period)}
+
+        n = cfg.n_core - 1
+        sizes = [("positions", 2 * n, -POSITION_BOUND, POSITION_BOUND),
+                 ("velocities", 2 * n, -VELOCITY_BOUND, VELOCITY_BOUND),
+                 ("vacuum", 1, 0.0, 1.0), ("last_action", 2, 0.0, 1.0),
+                 ("target", 2 * n, -POSITION_BOUND, POSITION_BOUND), ("time", 1, 0.0, 1.0)]
+        if self.observe_payload:
+            sizes.append(("payload", 1, 0.0, 1.0))
+        self.observation_structure: dict[str, slice] = {}
+        lo, hi, k = [], [], 0
+        for name, size, a, b in sizes:
+            self.observation_structure[name] = slice(k, k + size)
+            lo += [a] * size
+            hi += [b] * size
+            k += size
+        self._obs_low = np.array(lo, dtype=np.float32)
+        self._obs_high = np.array(hi, dtype=np.float32)
+        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
+        self.action_space = spaces.Box(0.0, 1.0, (2,), dtype=np.float32)
+
+        self._c_max = (ERROR_CAP * (self.shape_weight + self.payload_weight)
+                       + self.actuation_weight + self.vacuum_weight)
+        self._fig = None
+        self._needs_reset = True
+        self._step_count = 0
+        self._vacuum = 0.0
+        self._last_action = np.zeros(2)
+        self._target = np.zeros((cfg.n_core, 2))
+        self._target_index = 0
+        self._payload_mass = 0.0
+        self._payload_step = 0
+        self._hung = False
+        self._tip_at_hang = np.zeros(2)
+        self._last_obs = None
+        self._last_info: dict[str, Any] = {}
+        self._base = np.zeros(2)
+
+    # ------------------------------------------------------------------ cached states
+    def _settled_state(self) -> dict:
+        """The vented, unloaded segment after ``settle_time`` of damped motion (cached)."""
+        state = _START_CACHE.get(self._segment_key)
+        if state is None:
+            seg = self.segment
+            rate = seg.world.damping_rate
+            seg.world.damping_rate = SETTLE_DAMPING
+            seg.run(self.settle_time)
+            seg.world.damping_rate = rate
+            seg.world.set_velocities(np.arange(seg.world.n), np.zeros((seg.world.n, 2)))
+            seg.world.set_angular_velocities(np.arange(seg.world.n), np.zeros(seg.world.n))
+            state = seg.get_state()
+            _START_CACHE[self._segment_key] = state
+        return state
+
+    def _target_shape(self, j: int) -> np.ndarray:
+        """Core positions (world frame, m) of target ``j`` (simulated once, cached)."""
+        key = (self._segment_key, self.actuation, self.max_actuation,
+               self.target_actuations[j])
+        shape = _TARGET_CACHE.get(key)
+        if shape is None:
+            shape = self._simulate_target(self.target_actuations[j] * self.max_actuation)
+            _TARGET_CACHE[key] = shape
+        return shape.copy()
+
+    def _simulate_target(self, load: float, chunk: float = 0.05, t_min: float = 0.3,
+                         t_max: float = 1.5, tol: float = 5e-4) -> np.ndarray:
+        """Settle the vented segment (damped) under ``load`` until the core moves less than
+        ``tol * L`` per ``chunk`` s (at least ``t_min``, at most ``t_max`` s)."""
+        seg = self.segment
+        seg.set_state(self._start_state)
+        seg.world.damping_rate = SETTLE_DAMPING
+        seg.set_vacuum(0.0)
+        self._apply_actuation(load)
+        t, prev = 0.0, seg.core_positions()
+        while t < t_max - 1e-12:
+            seg.run(chunk)
+            t += chunk
+            x = seg.core_positions()
+            moved = float(np.abs(x - prev).max())
+            prev = x
+            if t >= t_min and moved < tol * self.config.length:
+                break
+        seg.set_state(self._start_state)  # also restores the damping rate and the loads
+        return prev
+
+    # ------------------------------------------------------------------ helpers
+    def _apply_actuation(self, load: float) -> None:
+        if self.actuation == "tendon":
+            self.segment.set_tendon_tension(load)
+        else:
+            self.segment.set_tip_force(load * self._nrm)
+
+    def _local(self, x: np.ndarray) -> np.ndarray:
+        """World-frame points relative to the base -> (along axis, along normal) / L."""
+        return (x - self._base) @ self._frame / self.config.length
+
+    def _observe(self) -> np.ndarray:
+        seg = self.segment
+        cfg = self.config
+        parts = [self._local(seg.core_positions()[1:]).ravel(),
+                 (seg.core_velocities()[1:] @ self._frame * (VELOCITY_TIME / cfg.length))
+                 .ravel(),
+                 [self._vacuum], self._last_action,
+                 self._local(self._target[1:]).ravel(),
+                 [min(self._step_count / self.episode_length, 1.0)]]
+        if self.observe_payload:
+            scale = self.payload_range[1] if self.payload_range[1] > 0 else 1.0
+            parts.append([seg._payload / scale if self._hung else 0.0])
+        obs = np.concatenate([np.asarray(p, dtype=np.float64).ravel() for p in parts])
+        if not np.isfinite(obs).all():
+            raise SimulationError("non-finite observation", step=seg.world.steps, particle=-1)
+        return np.clip(obs.astype(np.float32), self._obs_low, self._obs_high)
+
+    def _terms(self, a: float) -> dict[str, float]:
+        seg = self.segment
+        L = self.config.length
+        x = seg.core_positions()
+        d = x[1:] - self._target[1:]
+        e_shape = float(np.sqrt((d * d).sum(axis=1).mean())) / L
+        e_pay = float(np.linalg.norm(seg.tip_position() - self._tip_at_hang)) / L \
+            if self._hung else 0.0
+        if not (math.isfinite(e_shape) and math.isfinite(e_pay)):
+            raise SimulationError("non-finite reward term", step=seg.world.steps, particle=-1)
+        terms = {"shape_error": e_shape, "payload_deflection": e_pay,
+                 "actuation_cost": a * a, "vacuum_cost": self._vacuum}
+        terms["reward_shape"] = -self.shape_weight * min(e_shape, ERROR_CAP)
+        terms["reward_payload"] = -self.payload_weight * min(e_pay, ERROR_CAP)
+        terms["reward_actuation"] = -self.actuation_weight * a * a
+        terms["reward_vacuum"] = -self.vacuum_weight * self._vacuum
+        terms["reward_unstable"] = 0.0
+        return terms
+
+    def _info(self) -> dict[str, Any]:
+        return {"target_index": self._target_index, "payload_mass": self._payload_mass,
+                "payload_step": self._payload_step, "payload_hung": self._hung,
+                "vacuum": self._vacuum, "time": self._step_count * self._period,
+                "tip_deflection": self.segment.tip_deflection(), "unstable": False}
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        opts = dict(options or {})
+        unknown = set(opts) - {"target_index", "payload_mass", "payload_fraction"}
+        if unknown:
+            raise ValueError(f"reset options {sorted(unknown)} are not supported (valid: "
+                             "'target_index', 'payload_mass', 'payload_fraction')")
+        rng = self.np_random
+        j = int(rng.integers(len(self.target_actuations)))
+        mass = float(rng.uniform(*self.payload_range))
+        frac = float(rng.uniform(*self.payload_time_range))
+        if "target_index" in opts:
+            j = check_int("options['target_index']", opts["target_index"], 0,
+                          len(self.target_actuations) - 1)
+        if "payload_mass" in opts:
+            mass = check_real("options['payload_mass']", opts["payload_mass"], 0.0, None)
+        if "payload_fraction" in opts:
+            frac = check_real("options['payload_fraction']", opts["payload_fraction"],
+                              0.0, 1.0)
+        self._target_index = j
+        self._target = self._target_shape(j)
+        self._payload_mass = mass
+        self._payload_step = int(math.ceil(frac * self.episode_length - 1e-9))
+
+        seg = self.segment
+        seg.set_state(self._start_state)
+        seg.set_vacuum(0.0)
+        seg.set_payload(0.0)
+        self._apply_actuation(0.0)
+        self._base = seg.core_positions()[0].copy()
+        self._vacuum = 0.0
+        self._last_action = np.zeros(2)
+        self._step_count = 0
+        self._hung = False
+        self._tip_at_hang = seg.tip_position().copy()
+        self._needs_reset = False
+        self._last_obs = self._observe()
+        info = self._info()
+        self._last_info = {**info, "shape_error": self._terms(0.0)["shape_error"],
+                           "payload_deflection": 0.0, "actuation_cost": 0.0,
+                           "vacuum_cost": 0.0}
+        return self._last_obs.copy(), info
+
+    def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise RuntimeError("JamSegmentEnv.step called before reset() or after an "
+                               "unstable (terminated) step: call reset() first")
+        act = np.asarray(action, dtype=np.float64)
+        if act.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got shape {act.shape}")
+        if not np.isfinite(act).all():
+            raise ValueError(f"action={act.tolist()} has a non-finite component")
+        act = np.clip(act, 0.0, 1.0)
+        u, a = float(act[0]), float(act[1])
+        seg = self.segment
+        try:
+            if not self._hung and self._step_count >= self._payload_step:
+                self._tip_at_hang = seg.tip_position().copy()
+                seg.set_payload(self._payload_mass)
+                self._hung = True
+            self._apply_actuation(a * self.max_actuation)
+            tau = self.vacuum_time_constant
+            for n in self._chunk_steps:
+                h = n * seg.dt
+                v0 = self._vacuum
+                if tau == 0.0:
+                    mean, v1 = u, u
+                else:
+                    decay = math.exp(-h / tau)
+                    mean = u + (v0 - u) * tau / h * (1.0 - decay)
+                    v1 = u + (v0 - u) * decay
+                seg.set_vacuum(min(max(mean, 0.0), 1.0))
+                seg.step(int(n))
+                self._vacuum = min(max(v1, 0.0), 1.0)
+            self._step_count += 1
+            self._last_action = act
+            terms = self._terms(a)
+            obs = self._observe()
+        except SimulationError as err:
+            # the segment state is lost: report the last finite observation and the last
+            # good raw terms, and a penalty larger than any remaining run of steps could cost
+            self._needs_reset = True
+            k = self._step_count
+            self._step_count += 1
+            penalty = -self._c_max * max(self.episode_length - k, 1)
+            info = dict(self._last_info)
+            info.update({name: 0.0 for name in _WEIGHTED})
+            info.update(reward_unstable=penalty, unstable=True, error=str(err),
+                        time=self._step_count * self._period, vacuum=self._vacuum,
+                        payload_hung=self._hung)
+            return self._last_obs.copy(), float(penalty), True, False, info
+        self._last_obs = obs
+        reward = float(sum(terms[name] for name in _WEIGHTED))
+        info = self._info()
+        info.update(terms)
+        self._last_info = info
+        truncated = self._step_count >= self.episode_length
+        return obs.copy(), reward, False, truncated, dict(info)
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("JamSegmentEnv.render() without a render_mode: pass "
+                            "render_mode='rgb_array' to the constructor")
+            return None
+        return self._render_frame()
+
+    def _render_frame(self) -> np.ndarray:
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.collections import PatchCollection
+        from matplotlib.figure import Figure
+        from matplotlib.patches import Circle
+
+        seg = self.segment
+        cfg = self.config
+        if self._fig is None:
+            self._fig = Figure(figsize=(4, 4), dpi=100)
+            FigureCanvasAgg(self._fig)
+        fig = self._fig
+        fig.clear()
+        ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+        x = seg.world.positions
+        r = seg.world.radii
+        beads = seg.parts.beads
+        if len(beads):
+            # beads coloured by the total normal contact force on them (log scale)
+            c = seg.world.contacts()
+            f = np.zeros(seg.world.n)
+            np.add.at(f, c.pairs[:, 0], c.normal_forces)
+            np.add.at(f, c.pairs[:, 1], c.normal_forces)
+            fb = np.log10(np.maximum(f[beads], 1e-4))
+            pc = PatchCollection([Circle(x[i], r[i]) for i in beads], cmap="viridis",
+                                 edgecolor="none")
+            pc.set_array(fb)
+            pc.set_clim(-4.0, 1.0)
+            ax.add_collection(pc)
+        shell = np.concatenate([seg.parts.membrane, seg.parts.base_cap, seg.parts.tip_cap])
+        if len(shell):
+            grey = 0.7 * (1.0 - self._vacuum)  # darker under vacuum
+            ax.add_collection(PatchCollection([Circle(x[i], r[i]) for i in shell],
+                                              facecolor=(grey, grey, grey), edgecolor="none"))
+        core = seg.core_positions()
+        ax.plot(core[:, 0], core[:, 1], "-", color="tab:blue", lw=3)
+        ax.plot(self._target[:, 0], self._target[:, 1], "--", color="tab:red", lw=1.5)
+        if self.actuation == "tendon":
+            anchor = seg.tendon_anchor
+            ax.plot([core[-1, 0], anchor[0]], [core[-1, 1], anchor[1]], ":", color="k",
+                    lw=0.8 + 2.0 * self._last_action[1])
+        span = cfg.length + 2 * cfg.outer_radius
+        mid = self._base + 0.5 * cfg.length * self._axis
+        ax.set_xlim(mid[0] - 0.75 * span, mid[0] + 0.75 * span)
+        ax.set_ylim(mid[1] - 0.75 * span, mid[1] + 0.75 * span)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        ax.text(0.02, 0.97, f"t = {self._step_count * self._period:.2f} s  "
+                f"v = {self._vacuum:.2f}  a = {self._last_action[1]:.2f}"
+                + (f"  payload {1e3 * self._payload_mass:.0f} g" if self._hung else ""),
+                transform=ax.transAxes, va="top", fontsize=8)
+        fig.canvas.draw()
+        frame = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
+        return np.ascontiguousarray(frame)
+
+    def close(self) -> None:
+        self._fig = None
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict:
+        """Constructor arguments, the cached segment states, and the episode state."""
+        caches = {"start": self._start_state,
+                  "targets": {k: v for k, v in _TARGET_CACHE.items()
+                              if k[0] == self._segment_key}}
+        dynamic = None
+        if not self._needs_reset:
+            dynamic = {"segment": self.segment.get_state(), "vacuum": self._vacuum,
+                       "last_action": self._last_action.copy(),
+                       "step_count": self._step_count, "target": self._target.copy(),
+                       "target_index": self._target_index,
+                       "payload_mass": self._payload_mass,
+                       "payload_step": self._payload_step, "hung": self._hung,
+                       "tip_at_hang": self._tip_at_hang.copy(), "base": self._base.copy(),
+                       "last_obs": self._last_obs.copy(), "last_info": dict(self._last_info)}
+        rng = None if self._np_random is None else self._np_random.bit_generator.state
+        return {"kwargs": self._kwargs, "caches": caches, "dynamic": dynamic, "rng": rng,
+                "rng_seed": self._np_random_seed}
+
+    def __setstate__(self, state: dict) -> None:
+        kwargs = state["kwargs"]
+        key = (kwargs["config"], kwargs["segment_seed"], float(kwargs["settle_time"]))
+        _START_CACHE.setdefault(key, state["caches"]["start"])
+        for k, v in state["caches"]["targets"].items():
+            _TARGET_CACHE.setdefault(k, v)
+        self.__init__(**kwargs)
+        if state["rng"] is not None:
+            self._np_random = np.random.Generator(np.random.PCG64())
+            self._np_random.bit_generator.state = state["rng"]
+            self._np_random_seed = state["rng_seed"]
+        d = state["dynamic"]
+        if d is not None:
+            self.segment.set_state(d["segment"])
+            self.segment.set_vacuum(self.segment.vacuum)
+            self._vacuum = d["vacuum"]
+            self._last_action = d["last_action"]
+            self._step_count = d["step_count"]
+            self._target = d["target"]
+            self._target_index = d["target_index"]
+            self._payload_mass = d["payload_mass"]
+            self._payload_step = d["payload_step"]
+            self._hung = d["hung"]
+            self._tip_at_hang = d["tip_at_hang"]
+            self._base = d["base"]
+            self._last_obs = d["last_obs"]
+            self._last_info = d["last_info"]
+            self._needs_reset = False

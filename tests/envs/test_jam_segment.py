@@ -1,0 +1,319 @@
+"""JamSegment-v0: Gymnasium API, determinism, bounds, validation, pickling, and physics.
+
+Every env here runs short episodes of the default segment (about 0.2 simulated s per wall
+s); envs of the same segment share its settled start state and target shapes (a process
+cache), so only the first one pays for them.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import pickle
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import jamgym  # noqa: F401  (registers JamSegment-v0)
+from envs.jam_segment import DEFAULT_EPISODE_LENGTH, JamSegmentEnv
+from jamgym import SegmentConfig
+
+pytestmark = pytest.mark.slow
+
+# short episodes, one cached target shape (0.7 x 1.5 N of tendon)
+KW = dict(control_period=0.02, episode_length=12, target_actuations=(0.7,))
+TERMS = ("shape_error", "payload_deflection", "actuation_cost", "vacuum_cost")
+WEIGHTED = ("reward_shape", "reward_payload", "reward_actuation", "reward_vacuum",
+            "reward_unstable")
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = JamSegmentEnv(**KW)
+    yield e
+    e.close()
+
+
+def rollout(e, seed, actions):
+    obs, info = e.reset(seed=seed)
+    out = [(obs, info)]
+    for a in actions:
+        out.append(e.step(a))
+    return out
+
+
+def assert_same(r1, r2):
+    assert len(r1) == len(r2)
+    for a, b in zip(r1, r2, strict=True):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            if isinstance(x, np.ndarray):
+                assert x.dtype == y.dtype and np.array_equal(x, y)
+            else:
+                assert x == y
+
+
+# ------------------------------------------------------------------ registration and API
+def test_registration_matches_the_defaults():
+    spec = gym.spec("JamSegment-v0")
+    assert spec.entry_point == "envs.jam_segment:JamSegmentEnv"
+    default = inspect.signature(JamSegmentEnv).parameters["episode_length"].default
+    assert spec.max_episode_steps == default == DEFAULT_EPISODE_LENGTH
+    assert spec.vector_entry_point is None
+
+
+def test_jamgym_imports_without_gymnasium():
+    code = ("import sys; sys.modules['gymnasium'] = None; import jamgym; "
+            "assert 'gymnasium' not in [m for m in sys.modules if sys.modules[m] is not None]")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_check_env_passes_without_warnings():
+    """Gymnasium's checker (through gymnasium.make, so the spec's render and close checks
+    run too) with every warning an error. Allow-list: none needed at present."""
+    allowed: tuple[str, ...] = ()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for msg in allowed:
+            warnings.filterwarnings("ignore", message=msg)
+        e = gym.make("jamgym:JamSegment-v0", render_mode="rgb_array", **KW)
+        assert e.spec.max_episode_steps == DEFAULT_EPISODE_LENGTH
+        check_env(e.unwrapped)
+        e.close()
+
+
+def test_spaces_and_structure(env):
+    assert env.action_space == gym.spaces.Box(0.0, 1.0, (2,), np.float32)
+    space = env.observation_space
+    assert space.dtype == np.float32
+    assert np.isfinite(space.low).all() and np.isfinite(space.high).all()
+    n = env.config.n_core - 1
+    sizes = {k: s.stop - s.start for k, s in env.observation_structure.items()}
+    assert sizes == {"positions": 2 * n, "velocities": 2 * n, "vacuum": 1, "last_action": 2,
+                     "target": 2 * n, "time": 1}
+    assert sum(sizes.values()) == space.shape[0]
+    assert env.metadata["render_fps"] == round(1 / 0.02)
+
+
+# ------------------------------------------------------------------ determinism
+def test_two_envs_same_seed_same_rollout(env):
+    actions = np.random.default_rng(5).random((8, 2)).astype(np.float32)
+    other = JamSegmentEnv(**KW)
+    assert_same(rollout(env, 11, actions), rollout(other, 11, actions))
+
+
+def test_reset_is_reproducible(env):
+    obs1, info1 = env.reset(seed=3)
+    env.step(np.array([1.0, 1.0], np.float32))
+    obs2, info2 = env.reset(seed=3)
+    assert np.array_equal(obs1, obs2) and info1 == info2
+    # the unseeded resets continue the same generator
+    env.reset(seed=3)
+    draws_a = [env.reset()[1]["payload_mass"] for _ in range(3)]
+    env.reset(seed=3)
+    draws_b = [env.reset()[1]["payload_mass"] for _ in range(3)]
+    assert draws_a == draws_b and len(set(draws_a)) == 3
+    assert env.reset(seed=4)[1]["payload_mass"] != info1["payload_mass"]
+
+
+def test_reset_options_fix_the_draws(env):
+    _, info = env.reset(seed=0, options={"target_index": 0, "payload_mass": 0.02,
+                                         "payload_fraction": 0.25})
+    assert info["payload_mass"] == 0.02 and info["payload_step"] == 3
+    with pytest.raises(ValueError, match="payload_mas"):
+        env.reset(options={"payload_mas": 0.02})
+    with pytest.raises(ValueError, match=r"options\['target_index'\]=1 .*\[0, 0\]"):
+        env.reset(options={"target_index": 1})
+
+
+# ------------------------------------------------------------------ bounds and rewards
+def test_random_actions_stay_in_bounds_and_finite(env):
+    env.action_space.seed(0)
+    obs, _ = env.reset(seed=1)
+    assert obs in env.observation_space
+    for k in range(env.episode_length):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert obs.dtype == np.float32 and np.isfinite(obs).all()
+        assert obs in env.observation_space
+        assert math.isfinite(reward) and not terminated and not info["unstable"]
+        assert truncated == (k == env.episode_length - 1)
+        for name in TERMS + WEIGHTED:
+            assert math.isfinite(info[name]), name
+        assert reward == pytest.approx(sum(info[n] for n in WEIGHTED), abs=1e-12)
+        s = env.observation_structure
+        assert obs[s["vacuum"]][0] == pytest.approx(info["vacuum"], abs=1e-6)
+        assert info["actuation_cost"] == pytest.approx(float(obs[s["last_action"]][1]) ** 2,
+                                                       rel=1e-5)
+    assert info["payload_hung"]
+
+
+def test_vacuum_follows_the_command_with_the_lag(env):
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
+    h = env._period
+    assert info["vacuum"] == pytest.approx(1 - math.exp(-h / 0.15), rel=1e-9)
+
+
+def test_tendon_bends_toward_the_normal(env):
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.array([0.0, 1.0], np.float32))
+    assert info["tip_deflection"] > 2e-3
+
+
+def test_unstable_step_terminates_with_a_finite_observation(env):
+    obs0, _ = env.reset(seed=0)
+    saved = env.max_actuation
+    env.max_actuation = 1e5  # a 100 kN tendon: the core diverges within the step
+    try:
+        obs, reward, terminated, truncated, info = env.step(np.array([0.0, 1.0], np.float32))
+    finally:
+        env.max_actuation = saved
+    assert terminated and not truncated and info["unstable"]
+    assert "diverged" in info["error"]
+    assert np.array_equal(obs, obs0) and np.isfinite(obs).all()
+    c_max = 2 * (env.shape_weight + env.payload_weight) + env.actuation_weight \
+        + env.vacuum_weight
+    assert reward == pytest.approx(-c_max * env.episode_length)
+    assert reward == pytest.approx(sum(info[n] for n in WEIGHTED))
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2, np.float32))
+    obs, _ = env.reset(seed=0)
+    assert np.array_equal(obs, obs0)
+
+
+def test_bad_actions_are_refused(env):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        env.step(np.zeros(3, np.float32))
+    with pytest.raises(ValueError, match="non-finite"):
+        env.step(np.array([np.nan, 0.0]))
+
+
+def test_render_gives_an_rgb_frame():
+    e = JamSegmentEnv(render_mode="rgb_array", **KW)
+    e.reset(seed=0)
+    e.step(np.array([0.5, 0.5], np.float32))
+    frame = e.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 10  # not blank
+    e.close()
+
+
+# ------------------------------------------------------------------ arguments
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(control_period=0.0), r"control_period=0.0 is outside the valid range \(0, inf\)"),
+    (dict(control_period=1e-7), r"control_period=1e-07 is outside the valid range \[4.19"),
+    (dict(episode_length=0), r"episode_length=0 is outside the valid range \[1, inf\]"),
+    (dict(episode_length=2.5), "episode_length must be an integer"),
+    (dict(payload_range=(0.05, 0.01)), r"payload_range=\(0.05, 0.01\) must have low <= high"),
+    (dict(payload_range=(-0.1, 0.01)), r"payload_range\[0\]=-0.1 is outside .*\[0, inf\)"),
+    (dict(payload_range=0.1), r"payload_range must be a pair"),
+    (dict(payload_time_range=(0.5, 1.5)), r"payload_time_range\[1\]=1.5 .*\[0, 1\]"),
+    (dict(shape_weight=-1.0), r"shape_weight=-1.0 is outside the valid range \[0, inf\)"),
+    (dict(payload_weight=math.nan), "payload_weight=nan"),
+    (dict(actuation_weight=-0.1), "actuation_weight=-0.1"),
+    (dict(vacuum_weight=math.inf), "vacuum_weight=inf"),
+    (dict(actuation="motor"), "actuation='motor' is not one of 'tendon', 'tip_force'"),
+    (dict(max_actuation=0.0), r"max_actuation=0.0 is outside the valid range \(0, inf\)"),
+    (dict(vacuum_time_constant=-0.1), r"vacuum_time_constant=-0.1 .*\[0, inf\)"),
+    (dict(target_actuations=()), "target_actuations must hold at least one"),
+    (dict(target_actuations=(0.5, 1.2)), r"target_actuations\[1\]=1.2 .*\[0, 1\]"),
+    (dict(settle_time=-1.0), "settle_time=-1.0"),
+    (dict(segment_seed=-1), "segment_seed=-1"),
+    (dict(observe_payload="yes"), "observe_payload must be a bool"),
+    (dict(render_mode="human"), "render_mode='human' is not one of None, 'rgb_array'"),
+    (dict(config={"length": 0.1}), "config must be a jamgym.SegmentConfig"),
+])
+def test_bad_arguments_are_refused_with_clear_messages(kwargs, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        JamSegmentEnv(**kwargs)
+
+
+def test_observe_payload_appends_the_hung_mass():
+    e = JamSegmentEnv(observe_payload=True, payload_range=(0.04, 0.04),
+                      payload_time_range=(0.0, 0.0), **KW)
+    obs, _ = e.reset(seed=0)
+    sl = e.observation_structure["payload"]
+    assert obs[sl][0] == 0.0 and sl.stop == e.observation_space.shape[0]
+    obs, _, _, _, info = e.step(np.zeros(2, np.float32))
+    assert info["payload_hung"] and obs[sl][0] == pytest.approx(1.0)
+
+
+# ------------------------------------------------------------------ pickling
+def test_pickle_round_trip_continues_the_episode(env):
+    env.reset(seed=2)
+    env.step(np.array([0.3, 0.6], np.float32))
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.observation_space == env.observation_space
+    actions = np.random.default_rng(1).random((3, 2)).astype(np.float32)
+    assert_same([env.step(a) for a in actions], [clone.step(a) for a in actions])
+    assert_same([env.reset()], [clone.reset()])  # the generator travelled too
+    fresh = pickle.loads(pickle.dumps(JamSegmentEnv(**KW)))
+    assert_same(rollout(fresh, 9, actions[:1]), rollout(env, 9, actions[:1]))
+
+
+# ------------------------------------------------------------------ physics
+# bend with the target's own tendon tension, jam, release the tendon; against holding the
+# tendon vented. Control period 0.04 s, 20 steps (0.8 s), payload hung at step 10.
+PHYS = dict(control_period=0.04, episode_length=20, target_actuations=(0.7,),
+            payload_time_range=(0.5, 0.5))
+SEEDS = (0, 1, 2)
+
+
+def _never_jam(a):
+    return lambda k: (0.0, a)
+
+
+def _bend_jam_relax(a):
+    return lambda k: (0.0 if k < 4 else 1.0, a if k < 8 else 0.0)
+
+
+def _episode(e, seed, policy):
+    e.reset(seed=seed)
+    total, tips, info = 0.0, [], {}
+    for k in range(e.episode_length):
+        _, r, terminated, _, info = e.step(np.array(policy(k), np.float32))
+        total += r
+        tips.append(info.get("tip_deflection", math.nan))
+        if terminated:
+            break
+    return total, info, tips
+
+
+def _compare(e, record_property, tag):
+    rows = []
+    a = e.target_actuations[0]
+    for seed in SEEDS:
+        base, _, _ = _episode(e, seed, _never_jam(a))
+        jam, info, tips = _episode(e, seed, _bend_jam_relax(a))
+        rows.append((seed, base, jam, info["unstable"], tips))
+        print(f"\n{tag} seed {seed}: never jam {base:.3f}, bend-jam-relax {jam:.3f}"
+              f"{' (diverged)' if info['unstable'] else ''}, final tip "
+              f"{1e3 * tips[-1]:.1f} mm, tip drift over the last 10 steps "
+              f"{1e3 * (max(tips[-10:]) - min(tips[-10:])):.2f} mm")
+    record_property(f"{tag}_returns", [r[:4] for r in rows])
+    return rows
+
+
+def test_bend_jam_relax_beats_never_jam_default(record_property):
+    e = JamSegmentEnv(**PHYS)
+    rows = _compare(e, record_property, "default")
+    assert all(jam > base for _, base, jam, _, _ in rows), rows
+
+
+def test_bend_jam_relax_beats_never_jam_without_gravity(record_property):
+    """Without gravity the beads stay spread over the sleeve, and jamming locks the bend
+    (the tip holds still after the tendon is released, with or without the payload, which
+    then only adds inertia)."""
+    e = JamSegmentEnv(SegmentConfig(gravity=(0.0, 0.0)), max_actuation=0.5, **PHYS)
+    rows = _compare(e, record_property, "zero_g")
+    for _, base, jam, unstable, tips in rows:
+        assert not unstable
+        assert jam > base
+        assert max(tips[-10:]) - min(tips[-10:]) < 1e-3  # locked: < 1 mm of drift
