@@ -403,13 +403,18 @@ def main(argv: list[str] | None = None) -> dict:
         result["per_particle_cost_ratio_largest_vs_smallest"] = {
             "sizes": [lo["N"], hi["N"]],
             "ratio": lo["particle_steps_per_s"] / hi["particle_steps_per_s"]}
+    emit_json(result, a.out)
+    return result
+
+
+def emit_json(result: dict, out: str | None) -> None:
+    """Print ``result`` as JSON and also write it to ``out`` when given."""
     text = json.dumps(result, indent=2)
     print(text)
-    if a.out:
-        os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-        with open(a.out, "w") as f:
+    if out:
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+        with open(out, "w") as f:
             f.write(text + "\n")
-    return result
 
 
 if __name__ == "__main__":

@@ -290,12 +290,7 @@ def main(argv: list[str] | None = None) -> dict:
                         entry["jamgym"]["median_particle_steps_per_s"]
                         / entry[c]["median_particle_steps_per_s"])
         result["by_size"][str(n)] = entry
-    text = json.dumps(result, indent=2)
-    print(text)
-    if a.out:
-        os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-        with open(a.out, "w") as f:
-            f.write(text + "\n")
+    granular.emit_json(result, a.out)
     return result
 
 

@@ -34,7 +34,6 @@ Install the comparison code with ``pip install -e '.[bench]'`` (pyelastica==1.0.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -545,12 +544,7 @@ def main(argv: list[str] | None = None) -> dict:
         print("  cantilever ...", file=sys.stderr, flush=True)
         result["cantilever"] = rod_benchmark(a.rod_repeats, a.rtol, a.skip_pyelastica)
     result["loadavg_end"] = loadavg()
-    text = json.dumps(result, indent=2)
-    print(text)
-    if a.out:
-        os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-        with open(a.out, "w") as f:
-            f.write(text + "\n")
+    granular.emit_json(result, a.out)
     return result
 
 

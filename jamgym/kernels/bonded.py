@@ -94,7 +94,11 @@ def bend_forces_2d(x, f, inv, tidx, tpar):
 
 @njit(cache=True)
 def bend_energy_2d(x, inv, tidx, tpar):
-    """Total bending energy (J) of the planar bending table."""
+    """Total bending energy (J) of the planar bending table.
+
+    The triplet geometry is written out as in :func:`bend_forces_2d`: a shared
+    ``inline="always"`` helper returning it as a tuple made the force kernel 2x slower.
+    """
     e = 0.0
     for q in range(tidx.shape[0]):
         ua = tidx[q, 0]
