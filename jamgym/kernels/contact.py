@@ -78,6 +78,8 @@ def interact(cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz, wrx, wry, w
     afn = abs(fn)
 
     # tangential spring: rotate the history into the current tangent plane, keep its length
+    # (projection alone, as LAMMPS does, loses length as contacts roll and lets jammed
+    # packings creep: measured 1.6 mm instead of < 1 mm drift of a locked segment)
     hn = h0 * nx + h1 * ny + h2 * nz
     if hn != 0.0:
         old = h0 * h0 + h1 * h1 + h2 * h2
@@ -170,9 +172,10 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
             # two fixed (infinite-mass) particles exert no force on each other; skipping them
             # also avoids m_eff = 1 / 0
             if d2 >= rs * rs or inv_m[i] + inv_m[j] == 0.0:
-                hist[k, 0] = 0.0
-                hist[k, 1] = 0.0
-                hist[k, 2] = 0.0
+                if hist[k, 0] != 0.0 or hist[k, 1] != 0.0 or hist[k, 2] != 0.0:
+                    hist[k, 0] = 0.0
+                    hist[k, 1] = 0.0
+                    hist[k, 2] = 0.0
                 if rolling:
                     rhist[k, 0] = 0.0
                     rhist[k, 1] = 0.0

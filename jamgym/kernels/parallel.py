@@ -65,7 +65,8 @@ def pair_forces_par(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt
             rs = ri + rj
             if d2 >= rs * rs or inv_m[i] + inv_m[j] == 0.0:  # not touching, or both fixed
                 for c in range(3):
-                    hist[k, c] = 0.0
+                    if hist[k, c] != 0.0:
+                        hist[k, c] = 0.0
                     if rolling:
                         rhist[k, c] = 0.0
                 for c in range(6):
