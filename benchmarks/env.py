@@ -36,14 +36,6 @@ sys.path.insert(0, os.path.dirname(HERE))  # the repository root, for the envs p
 import granular  # noqa: E402
 
 
-def loadavg() -> str:
-    try:
-        with open("/proc/loadavg") as f:
-            return f.read().strip()
-    except OSError:
-        return " ".join(f"{x:.2f}" for x in os.getloadavg())
-
-
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=20, help="timed control steps (20)")
@@ -101,7 +93,7 @@ def main(argv: list[str] | None = None) -> dict:
         "benchmark": "JamSegment-v0 env step against seg.run(control_period)",
         "python": platform.python_version(), "numba": numba.__version__,
         "numpy": np.__version__, "machine": platform.machine(), "threads": 1,
-        "loadavg": loadavg(),
+        "loadavg": granular.loadavg(),
         "particles": int(seg.world.n), "dt": seg.dt, "control_period": period,
         "segment_steps_per_control_step": env._n_sub,
         "vacuum_sub_intervals": len(env._chunk_steps),

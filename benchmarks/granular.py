@@ -407,6 +407,15 @@ def main(argv: list[str] | None = None) -> dict:
     return result
 
 
+def loadavg() -> str:
+    """/proc/loadavg as text (1, 5, 15 min averages, runnable/total, last pid)."""
+    try:
+        with open("/proc/loadavg") as f:
+            return f.read().strip()
+    except OSError:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def emit_json(result: dict, out: str | None) -> None:
     """Print ``result`` as JSON and also write it to ``out`` when given."""
     text = json.dumps(result, indent=2)

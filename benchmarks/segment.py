@@ -68,15 +68,6 @@ RAMP_STEPS = 50
 SETTLE_S = 0.05
 
 
-def loadavg() -> str:
-    """/proc/loadavg as text (1, 5, 15 min averages, runnable/total, last pid)."""
-    try:
-        with open("/proc/loadavg") as f:
-            return f.read().strip()
-    except OSError:
-        return " ".join(f"{x:.2f}" for x in os.getloadavg())
-
-
 def rod_constants() -> dict:
     """Section properties and the analytic static tip deflections of the cantilever."""
     area = math.pi * ROD_R**2
@@ -325,7 +316,7 @@ def call_overhead(calls: int = 2000) -> dict:
 
 
 def rod_benchmark(repeats: int, rtol: float, skip_pyelastica: bool) -> dict:
-    out: dict = {"rod": rod_constants(), "loadavg_start": loadavg()}
+    out: dict = {"rod": rod_constants(), "loadavg_start": granular.loadavg()}
     eb = out["rod"]["deflection_euler_bernoulli_m"]
     # jamgym: automatic step, warm-up (compile / cache load), its own stability limit
     t = time.perf_counter()
@@ -371,14 +362,14 @@ def rod_benchmark(repeats: int, rtol: float, skip_pyelastica: bool) -> dict:
     # timed runs, alternating the codes in this process
     runs: dict[str, list[dict]] = {"jamgym_auto_dt": [], "jamgym_limit_dt": [],
                                    "pyelastica": []}
-    loads = [loadavg()]
+    loads = [granular.loadavg()]
     for _ in range(max(repeats, 1)):
         runs["jamgym_auto_dt"].append(timed_rod(JamgymRod, None))
         if pye_dt:
             runs["pyelastica"].append(timed_rod(ElasticaRod, pye_dt))
         if jg_lim:
             runs["jamgym_limit_dt"].append(timed_rod(JamgymRod, jg_lim))
-        loads.append(loadavg())
+        loads.append(granular.loadavg())
     timing = {k: summarize(v) for k, v in runs.items() if v}
     timing["loadavg"] = loads
     out["timing"] = timing
@@ -417,7 +408,7 @@ def rod_benchmark(repeats: int, rtol: float, skip_pyelastica: bool) -> dict:
     out["issue_reference_not_measured_here"] = (
         "issue text: PyElastica 0.12 s wall per simulated second, MuJoCo flexcomp rod 0.17 s "
         "at dt = 1e-3 (measured elsewhere on this machine class)")
-    out["loadavg_end"] = loadavg()
+    out["loadavg_end"] = granular.loadavg()
     return out
 
 
@@ -427,7 +418,7 @@ def segment_case(name: str, cfg, vacuum: float, duration: float, repeats: int,
     """Build (untimed), warm up / ramp the vacuum (untimed), then time chunks."""
     from jamgym.segment import Segment
 
-    load0 = loadavg()
+    load0 = granular.loadavg()
     t = time.perf_counter()
     seg = Segment(cfg, seed=seed)
     build_s = time.perf_counter() - t
@@ -476,7 +467,7 @@ def segment_case(name: str, cfg, vacuum: float, duration: float, repeats: int,
         "steps_per_s": steps / wall, "ns_per_particle_step": 1e9 * wall / (n * steps),
         "rebuilds_per_chunk": (w.rebuilds - reb0) / len(chunk_s),
         "tip_deflection_m": seg.tip_deflection(),
-        "loadavg": [load0, loadavg()],
+        "loadavg": [load0, granular.loadavg()],
     }
     if len(seg.parts.beads):
         ov = seg.bead_overlaps()
@@ -535,7 +526,7 @@ def main(argv: list[str] | None = None) -> dict:
         "numpy": np.__version__, "machine": platform.machine(),
         "cpu_count": os.cpu_count(), "jamgym": granular.jamgym_source(),
         "argv": sys.argv[1:] if argv is None else list(argv),
-        "loadavg_start": loadavg(),
+        "loadavg_start": granular.loadavg(),
     }
     if not a.skip_segments:
         result["segments"] = segment_benchmark(a.duration, a.repeats, a.min_wall,
@@ -543,7 +534,7 @@ def main(argv: list[str] | None = None) -> dict:
     if not a.skip_rod:
         print("  cantilever ...", file=sys.stderr, flush=True)
         result["cantilever"] = rod_benchmark(a.rod_repeats, a.rtol, a.skip_pyelastica)
-    result["loadavg_end"] = loadavg()
+    result["loadavg_end"] = granular.loadavg()
     granular.emit_json(result, a.out)
     return result
 
