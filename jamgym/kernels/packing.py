@@ -16,6 +16,9 @@ import math
 import numpy as np
 from numba import njit
 
+from .contact import pair_geometry
+from .neighbor import _axis_cells, wrap_periodic
+
 # Region wall codes understood by wall_forces.
 WALLS_NONE, WALLS_BOX = 0, 1
 # fire_minimize stop reasons.
@@ -25,32 +28,7 @@ STOP_ZERO_ENERGY, STOP_OVERLAP, STOP_FORCE, STOP_MAX_ITER = 0, 1, 2, 3
 @njit(cache=True)
 def wrap(x, lo, period):
     """Wrap coordinates on periodic axes (``period[a] > 0``) into [lo, lo + period)."""
-    for a in range(3):
-        p = period[a]
-        if p > 0.0:
-            for i in range(x.shape[0]):
-                s = (x[i, a] - lo[a]) / p
-                if s < 0.0 or s >= 1.0:
-                    x[i, a] -= p * math.floor(s)
-
-
-@njit(cache=True)
-def _axis_cells(c, n, periodic, out):
-    if periodic:
-        if n < 3:
-            for k in range(n):
-                out[k] = k
-            return n
-        out[0] = (c - 1) % n
-        out[1] = c
-        out[2] = (c + 1) % n
-        return 3
-    m = 0
-    for k in range(c - 1, c + 2):
-        if 0 <= k < n:
-            out[m] = k
-            m += 1
-    return m
+    wrap_periodic(x, period, lo)
 
 
 @njit(cache=True)
@@ -129,17 +107,9 @@ def neighbor_list(x, rad, skin, lo, hi, period):
                         j = members[p]
                         if j <= i:
                             continue
-                        dx = x[j, 0] - x[i, 0]
-                        dy = x[j, 1] - x[i, 1]
-                        dz = x[j, 2] - x[i, 2]
-                        if px > 0.0:
-                            dx -= px * np.rint(dx / px)
-                        if py > 0.0:
-                            dy -= py * np.rint(dy / py)
-                        if pz > 0.0:
-                            dz -= pz * np.rint(dz / pz)
+                        d2 = pair_geometry(x, i, j, period)[3]
                         cut = rad[i] + rad[j] + skin
-                        if dx * dx + dy * dy + dz * dz < cut * cut:
+                        if d2 < cut * cut:
                             if m == cap:
                                 grown = np.empty(2 * cap, dtype=np.int64)
                                 grown[:cap] = nbr
@@ -353,24 +323,14 @@ def contacts(x, rad, lo, hi, period, code, wp):
     m = start[n]
     pairs = np.empty((m, 2), dtype=np.int64)
     ov = np.empty(m)
-    px, py, pz = period[0], period[1], period[2]
     k = 0
     omax = 0.0
     virial = 0.0
     for i in range(n):
         for q in range(start[i], start[i + 1]):
             j = nbr[q]
-            dx = x[j, 0] - x[i, 0]
-            dy = x[j, 1] - x[i, 1]
-            dz = x[j, 2] - x[i, 2]
-            if px > 0.0:
-                dx -= px * np.rint(dx / px)
-            if py > 0.0:
-                dy -= py * np.rint(dy / py)
-            if pz > 0.0:
-                dz -= pz * np.rint(dz / pz)
             s = rad[i] + rad[j]
-            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            r = math.sqrt(pair_geometry(x, i, j, period)[3])
             if r >= s:
                 continue
             pairs[k, 0] = i
