@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from rollouts import assert_same, rollout
 
 import jamgym  # noqa: F401  (registers JamSegment-v0)
 from envs.jam_segment import DEFAULT_EPISODE_LENGTH, JamSegmentEnv
@@ -37,25 +38,6 @@ def env():
     e = JamSegmentEnv(**KW)
     yield e
     e.close()
-
-
-def rollout(e, seed, actions):
-    obs, info = e.reset(seed=seed)
-    out = [(obs, info)]
-    for a in actions:
-        out.append(e.step(a))
-    return out
-
-
-def assert_same(r1, r2):
-    assert len(r1) == len(r2)
-    for a, b in zip(r1, r2, strict=True):
-        assert len(a) == len(b)
-        for x, y in zip(a, b, strict=True):
-            if isinstance(x, np.ndarray):
-                assert x.dtype == y.dtype and np.array_equal(x, y)
-            else:
-                assert x == y
 
 
 # ------------------------------------------------------------------ registration and API

@@ -19,6 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from rollouts import assert_same
 
 from envs.jam_segment import JamSegmentEnv
 
@@ -39,17 +40,6 @@ def env():
     e = JamSegmentEnv(**KW)
     yield e
     e.close()
-
-
-def assert_same(r1, r2):
-    assert len(r1) == len(r2)
-    for a, b in zip(r1, r2, strict=True):
-        assert len(a) == len(b)
-        for x, y in zip(a, b, strict=True):
-            if isinstance(x, np.ndarray):
-                assert x.dtype == y.dtype and np.array_equal(x, y)
-            else:
-                assert x == y
 
 
 # ------------------------------------------------------------------ Stable-Baselines3
