@@ -133,7 +133,6 @@ class World:
         self._rad = np.zeros(n)
         self._inv_m = np.zeros(n)
         self._inv_I = np.zeros(n)
-        self._mass = np.zeros(n)
         self._fixed = np.zeros(n, dtype=np.uint8)
         self._ids = np.zeros(n, dtype=np.int64)
         self._mass_by_id = np.zeros(n)
@@ -378,7 +377,6 @@ class World:
         self._rad = cat([self._rad, r])
         self._inv_m = cat([self._inv_m, inv_m])
         self._inv_I = cat([self._inv_I, inv_i])
-        self._mass = cat([self._mass, m])
         self._fixed = cat([self._fixed, fx])
         self._ids = cat([self._ids, ids])
         self._mass_by_id = cat([self._mass_by_id, m])
@@ -574,7 +572,6 @@ class World:
         ids = self._ids[k]
         old = self._mass_by_id[ids]
         self._mass_by_id[ids] = m
-        self._mass[k] = m
         free = self._fixed[k] == 0
         self._inv_m[k] = np.where(free, 1.0 / m, 0.0)
         self._inv_I[k] = np.where(free, self._inv_I[k] * old / m, 0.0)
@@ -860,7 +857,7 @@ class World:
 
     # ------------------------------------------------------------------ state
     _STATE = ("_x", "_v", "_w", "_f", "_t", "_fext", "_xref", "_rad", "_inv_m", "_inv_I",
-              "_mass", "_fixed", "_ids", "_wp", "_wn", "_wv", "_whist", "_wrhist", "_start",
+              "_fixed", "_ids", "_wp", "_wn", "_wv", "_whist", "_wrhist", "_start",
               "_nbr", "_hist", "_rhist", "_excl", "_mass_by_id", "_rho_by_id", "_bidx", "_bpar",
               "_tidx", "_tpar", "_pidx", "_pdepth", "_tnode", "_tanchor", "_ttension", "_bscal")
 
