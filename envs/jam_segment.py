@@ -322,6 +322,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._step_count = 0
         self._vacuum = 0.0
         self._last_action = np.zeros(2)
+        self._pending_action = np.zeros(2)
         self._target = np.zeros((cfg.n_core, 2))
         self._target_index = 0
         self._payload_mass = 0.0
@@ -478,6 +479,21 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._last_obs.copy(), info
 
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        u, a = self._begin_step(action)
+        seg = self.segment
+        try:
+            for n, mean, v1 in self._vacuum_plan(u):
+                seg.set_vacuum(mean)
+                seg.step(n)
+                self._vacuum = v1
+        except SimulationError as err:
+            return self._fail(err)
+        return self._finish_step(a)
+
+    # the three parts of a step, shared with the vector env (envs.vector)
+    def _begin_step(self, action) -> tuple[float, float]:
+        """Check and clip the action, hang the payload when due, set the actuation.
+        Returns (vacuum command u, actuation fraction a)."""
         if self._needs_reset:
             raise RuntimeError("JamSegmentEnv.step called before reset() or after an "
                                "unstable (terminated) step: call reset() first")
@@ -487,44 +503,45 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         if not np.isfinite(act).all():
             raise ValueError(f"action={act.tolist()} has a non-finite component")
         act = np.clip(act, 0.0, 1.0)
-        u, a = float(act[0]), float(act[1])
+        self._pending_action = act
         seg = self.segment
+        if not self._hung and self._step_count >= self._payload_step:
+            self._tip_at_hang = seg.tip_position().copy()
+            seg.set_payload(self._payload_mass)
+            self._hung = True
+        self._apply_actuation(float(act[1]) * self.max_actuation)
+        return float(act[0]), float(act[1])
+
+    def _vacuum_plan(self, u: float) -> list[tuple[int, float, float]]:
+        """Sub-intervals of this control step: (segment steps, vacuum level held over it
+        (the exact mean of the lag), vacuum level at its end)."""
+        tau = self.vacuum_time_constant
+        dt = self.segment.dt
+        v0 = self._vacuum
+        plan = []
+        for n in self._chunk_steps:
+            h = n * dt
+            if tau == 0.0:
+                mean, v1 = u, u
+            else:
+                decay = math.exp(-h / tau)
+                mean = u + (v0 - u) * tau / h * (1.0 - decay)
+                v1 = u + (v0 - u) * decay
+            v1 = min(max(v1, 0.0), 1.0)
+            plan.append((int(n), min(max(mean, 0.0), 1.0), v1))
+            v0 = v1
+        return plan
+
+    def _finish_step(self, a: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """After the physics of a step: observation, reward terms, info."""
         try:
-            if not self._hung and self._step_count >= self._payload_step:
-                self._tip_at_hang = seg.tip_position().copy()
-                seg.set_payload(self._payload_mass)
-                self._hung = True
-            self._apply_actuation(a * self.max_actuation)
-            tau = self.vacuum_time_constant
-            for n in self._chunk_steps:
-                h = n * seg.dt
-                v0 = self._vacuum
-                if tau == 0.0:
-                    mean, v1 = u, u
-                else:
-                    decay = math.exp(-h / tau)
-                    mean = u + (v0 - u) * tau / h * (1.0 - decay)
-                    v1 = u + (v0 - u) * decay
-                seg.set_vacuum(min(max(mean, 0.0), 1.0))
-                seg.step(int(n))
-                self._vacuum = min(max(v1, 0.0), 1.0)
             self._step_count += 1
-            self._last_action = act
+            self._last_action = self._pending_action
             terms = self._terms(a)
             obs = self._observe()
         except SimulationError as err:
-            # the segment state is lost: report the last finite observation and the last
-            # good raw terms, and a penalty larger than any remaining run of steps could cost
-            self._needs_reset = True
-            k = self._step_count
-            self._step_count += 1
-            penalty = -self._c_max * max(self.episode_length - k, 1)
-            info = dict(self._last_info)
-            info.update({name: 0.0 for name in _WEIGHTED})
-            info.update(reward_unstable=penalty, unstable=True, error=str(err),
-                        time=self._step_count * self._period, vacuum=self._vacuum,
-                        payload_hung=self._hung)
-            return self._last_obs.copy(), float(penalty), True, False, info
+            self._step_count -= 1
+            return self._fail(err)
         self._last_obs = obs
         reward = float(sum(terms[name] for name in _WEIGHTED))
         info = self._info()
@@ -532,6 +549,20 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_info = info
         truncated = self._step_count >= self.episode_length
         return obs.copy(), reward, False, truncated, dict(info)
+
+    def _fail(self, err: SimulationError) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """The segment state is lost: report the last finite observation and the last good
+        raw terms, and a penalty larger than any remaining run of steps could cost."""
+        self._needs_reset = True
+        k = self._step_count
+        self._step_count += 1
+        penalty = -self._c_max * max(self.episode_length - k, 1)
+        info = dict(self._last_info)
+        info.update({name: 0.0 for name in _WEIGHTED})
+        info.update(reward_unstable=penalty, unstable=True, error=str(err),
+                    time=self._step_count * self._period, vacuum=self._vacuum,
+                    payload_hung=self._hung)
+        return self._last_obs.copy(), float(penalty), True, False, info
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:

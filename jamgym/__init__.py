@@ -7,13 +7,13 @@ packing generation, and (later) the jamming segment and its Gymnasium environmen
 from .config import ContactModel
 from .packing import Box, JammingResult, PackingResult, jamming_point, random_packing
 from .segment import Segment, SegmentConfig
-from .world import Contacts, SimulationError, World
+from .world import Contacts, SimulationError, World, step_worlds
 
 __version__ = "0.1.0"
 
 __all__ = ["World", "ContactModel", "Contacts", "SimulationError", "Segment", "SegmentConfig",
            "Box", "JammingResult", "PackingResult", "jamming_point", "random_packing",
-           "__version__"]
+           "step_worlds", "__version__"]
 
 # Gymnasium registration (string entry points only: importing jamgym never imports the envs
 # package, and jamgym works without gymnasium installed).
@@ -26,6 +26,6 @@ if _gymnasium is not None and "JamSegment-v0" not in _gymnasium.registry:
         id="JamSegment-v0",
         entry_point="envs.jam_segment:JamSegmentEnv",
         max_episode_steps=100,  # = envs.jam_segment.DEFAULT_EPISODE_LENGTH
-        vector_entry_point=None,
+        vector_entry_point="envs.vector:JamSegmentVectorEnv",
     )
 del _gymnasium

@@ -19,7 +19,7 @@ from .config import ContactModel
 from .kernels import contact as _ck
 from .kernels import integrate as _ik
 
-__all__ = ["World", "Contacts", "SimulationError"]
+__all__ = ["World", "Contacts", "SimulationError", "step_worlds"]
 
 
 class SimulationError(FloatingPointError):
@@ -736,6 +736,11 @@ class World:
             self._steps += n
             return
         self._check_dt()
+        self._loop_done(*_ik.run_loop(n, *self._loop_args()))
+
+    def _loop_args(self, parallel: bool | None = None) -> tuple:
+        """Arguments of :func:`kernels.integrate.run_loop` after ``nsteps``: this world's
+        state and tables (views, updated in place by the kernel)."""
         nw = self.n_walls
         n_p = self.n
         whist3 = self._whist.reshape(n_p, nw, 3)
@@ -743,34 +748,44 @@ class World:
         whist2 = whist3.reshape(n_p, 3 * nw)
         wrhist2 = wrhist3.reshape(n_p, 3 * nw)
         integ = _ik.VERLET if self._integrator == "verlet" else _ik.EULER
-        status, done, bad, nreb, need, start, nbr, hist, rhist = _ik.run_loop(
-            n, integ, self._dim == 2, self._dt, self._g, self._x, self._v, self._w, self._f,
+        return (
+            integ, self._dim == 2, self._dt, self._g, self._x, self._v, self._w, self._f,
             self._t, self._fext, self._xref, self._rad, self._inv_m, self._inv_I, self._fixed,
             self._ids, whist2, wrhist2, self._start, self._nbr, self._hist, self._rhist,
             self.skin, self._period, self._box_lo, self._sort, self._excl,
             max(4 * n_p, 64), self._wp, self._wn, self._wv, whist3, wrhist3, self._cp,
-            self._wcp, self._need_rebuild, self._have_forces, self.parallel,
+            self._wcp, self._need_rebuild, self._have_forces,
+            self.parallel if parallel is None else parallel,
             (self._bidx, self._bpar, self._tidx, self._tpar, self._pidx, self._pdepth,
              self._tnode, self._tanchor, self._ttension), self._bscal,
             np.inf if self._max_speed is None else self._max_speed**2)
+
+    def _loop_done(self, status, done, bad, nreb, need, start, nbr, hist, rhist,
+                   raise_error: bool = True) -> SimulationError | None:
+        """Take back what :func:`run_loop` returned; a divergence raises (or is returned,
+        with ``raise_error=False``) as :class:`SimulationError`."""
         self._start, self._nbr, self._hist, self._rhist = start, nbr, hist, rhist
         self._need_rebuild = bool(need)
         self._have_forces = True
-        self.rebuilds += nreb
+        self.rebuilds += int(nreb)
         if nreb and self._sort:
             self._inv_cache = None
-        self._steps += done
-        self._time += done * self._dt
+        self._steps += int(done)
+        self._time += int(done) * self._dt
         if status == _ik.NONFINITE:
             self._have_forces = False
             uid = int(self._ids[bad])
             what = "became non-finite" if self._max_speed is None else \
                 f"became non-finite or faster than max_speed={self._max_speed:g} m/s"
-            raise SimulationError(
+            err = SimulationError(
                 f"simulation diverged: particle {uid} {what} at step "
                 f"{self._steps} (t = {self._time:.6g} s); reduce dt (now {self._dt:g} s, "
                 f"stable bound {self.stable_dt:.4g} s) or check the loads",
                 step=self._steps, particle=uid)
+            if raise_error:
+                raise err
+            return err
+        return None
 
     def run(self, duration: float) -> None:
         """Advance by ``duration`` seconds (rounded to whole steps)."""
@@ -880,3 +895,79 @@ class World:
         self.contact = state["contact"]
         self._inv_cache = None
         self._dt_checked = False
+
+
+# positions in World._loop_args() of the scalar arguments (batched as 1-D arrays) and of
+# the bonded tuple (batched as one typed list per table)
+_SCALAR_ARGS = {0: np.int64, 1: np.bool_, 2: np.float64, 22: np.float64, 25: np.bool_,
+                27: np.int64, 35: np.bool_, 36: np.bool_, 40: np.float64}
+_PARALLEL_ARG, _BONDED_ARG = 37, 38
+
+
+def step_worlds(worlds: Sequence[World], chunks: Sequence[int] | int,
+                pressure: np.ndarray | None = None) -> list[SimulationError | None]:
+    """Advance several independent worlds in one compiled call, in parallel over worlds.
+
+    Each world advances ``sum(chunks)`` steps, exactly as ``world.step(c)`` for each ``c``
+    in ``chunks`` would (same trajectory, bit for bit: each world runs the serial kernels on
+    one thread). ``pressure`` (n_worlds, n_chunks), Pa, optionally sets each world's
+    :attr:`World.pressure` before each chunk (as ``world.pressure = ...; world.step(c)``).
+
+    Returns one entry per world: ``None``, or the :class:`SimulationError` that stopped it
+    (a diverged world stops at that step, as :meth:`World.step` would; the others go on).
+    """
+    from numba.typed import List
+
+    from .kernels.batch import run_batch
+
+    worlds = list(worlds)
+    if not worlds:
+        return []
+    for k, wd in enumerate(worlds):
+        if not isinstance(wd, World):
+            raise TypeError(f"worlds[{k}] must be a jamgym.World, got {type(wd).__name__}")
+    if len({id(wd) for wd in worlds}) != len(worlds):
+        raise ValueError("worlds must be distinct World objects (one appears twice)")
+    ch = np.atleast_1d(np.asarray(chunks))
+    if ch.ndim != 1 or ch.size == 0 or not np.issubdtype(ch.dtype, np.integer) \
+            or (ch < 0).any():
+        raise ValueError(f"chunks={chunks!r} must be one or more step counts >= 0")
+    ch = ch.astype(np.int64)
+    if pressure is None:
+        pr = np.zeros((len(worlds), 0))
+    else:
+        pr = np.asarray(pressure, dtype=np.float64)
+        if pr.shape != (len(worlds), ch.size) or not np.isfinite(pr).all():
+            raise ValueError(f"pressure must be a finite ({len(worlds)}, {ch.size}) array "
+                             f"(worlds x chunks), got shape {pr.shape}")
+    out: list[SimulationError | None] = [None] * len(worlds)
+    live = [k for k, wd in enumerate(worlds) if wd.n > 0]
+    for k, wd in enumerate(worlds):
+        if wd.n == 0:  # nothing to integrate: only the clock moves (as World.step)
+            if pr.shape[1]:
+                wd.pressure = float(pr[k, -1])
+            wd._time += int(ch.sum()) * wd._dt
+            wd._steps += int(ch.sum())
+        else:
+            wd._check_dt()
+    if not live:
+        return out
+    args = [worlds[k]._loop_args(parallel=False) for k in live]
+    lists = []
+    for pos in range(len(args[0])):
+        if pos == _PARALLEL_ARG:
+            continue
+        if pos == _BONDED_ARG:
+            lists.extend(List([a[pos][q] for a in args]) for q in range(len(args[0][pos])))
+        elif pos in _SCALAR_ARGS:
+            lists.append(np.array([a[pos] for a in args], dtype=_SCALAR_ARGS[pos]))
+        else:
+            lists.append(List([a[pos] for a in args]))
+    res = np.zeros((len(live), 6), dtype=np.int64)
+    run_batch(ch, pr[live], *lists, res)
+    start, nbr, hist, rhist = lists[18], lists[19], lists[20], lists[21]
+    for q, k in enumerate(live):
+        status, done, bad, nreb, need, _ = (int(r) for r in res[q])
+        out[k] = worlds[k]._loop_done(status, done, bad, nreb, need, start[q], nbr[q],
+                                      hist[q], rhist[q], raise_error=False)
+    return out

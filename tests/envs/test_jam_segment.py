@@ -46,7 +46,7 @@ def test_registration_matches_the_defaults():
     assert spec.entry_point == "envs.jam_segment:JamSegmentEnv"
     default = inspect.signature(JamSegmentEnv).parameters["episode_length"].default
     assert spec.max_episode_steps == default == DEFAULT_EPISODE_LENGTH
-    assert spec.vector_entry_point is None
+    assert spec.vector_entry_point == "envs.vector:JamSegmentVectorEnv"
 
 
 def test_jamgym_imports_without_gymnasium():
