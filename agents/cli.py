@@ -36,6 +36,11 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("granular-demo", help="a short granular settling demo (World only)")
     p.add_argument("--out", default="out/demo", help="output folder for PNG files")
     p.set_defaults(func=_demo)
+    # the agents' subcommands register themselves (heavy imports stay inside their handlers)
+    from agents import evaluate, train
+
+    evaluate.add_parser(sub)
+    train.add_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

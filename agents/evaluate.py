@@ -1,0 +1,485 @@
+"""``jamgym evaluate``: run controllers (or a trained PPO policy) on ``JamSegment-v0``.
+
+Python: :func:`evaluate` (one agent) and :func:`evaluate_agents` (several, one table).
+Episode ``i`` is reset with seed ``seed + i`` for every agent, so agents meet the same
+targets and payloads. Episodes run in batches of ``num_envs`` through
+:func:`envs.vector.make_vector_env`; each env is stepped until its episode ends (steps of
+an env after its end are ignored), so the results do not depend on the batch size.
+
+Per-episode metrics (the mean and the sample standard deviation over episodes are
+reported):
+
+- ``return``: sum of the rewards of the episode;
+- ``final_shape_error``: ``info["shape_error"]`` at the last step (RMS centreline error,
+  units of ``L``);
+- ``payload_deflection``: the largest ``info["payload_deflection"]`` over the steps with
+  the payload hung (tip displacement from where it was when hung, units of ``L``; 0 if
+  the payload is never hung); ``final_payload_deflection``: its value at the last step;
+- ``vacuum_duty``: the mean actual vacuum ``info["vacuum"]`` over the steps;
+- ``actuation_energy``: ``sum a^2 * control_period`` over the steps (``a`` the applied
+  actuation fraction, ``a^2 = info["actuation_cost"]``), in s;
+- ``unstable``: the episode ended as unstable (``info["unstable"]``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["AGENTS", "evaluate", "evaluate_agents", "format_table", "make_agent",
+           "plot_episode", "record_video", "add_parser"]
+
+#: the metrics of every episode (see the module docstring)
+METRICS = ("return", "final_shape_error", "payload_deflection", "final_payload_deflection",
+           "vacuum_duty", "actuation_energy", "length")
+
+
+AGENTS: tuple[str, ...] = ("pid", "bang-bang", "never-jam", "always-jam", "open-loop", "ppo")
+"""Agent names the command line accepts (besides ``all``): the keys of
+:data:`agents.controllers.CONTROLLERS` and ``"ppo"`` (kept literal so that the command line
+parser stays light)."""
+
+
+def make_agent(agent: Any, env: Any, *, model: str | None = None,
+               params: dict[str, Any] | None = None) -> Any:
+    """A predictor (SB3 ``predict`` interface) for ``agent``: a controller name of
+    :data:`agents.controllers.CONTROLLERS` (built for ``env`` with ``params``), ``"ppo"``
+    (loaded from ``model`` through :func:`agents.train.load_policy`), or an object with a
+    ``predict`` method (returned as is)."""
+    if not isinstance(agent, str):
+        if not hasattr(agent, "predict"):
+            raise TypeError(f"agent must be a name or have a predict method, got {agent!r}")
+        return agent
+    if agent == "ppo":
+        if model is None:
+            raise ValueError("agent 'ppo' needs a model: a run directory or a model .zip")
+        from agents.train import load_policy  # torch is only needed here
+
+        return load_policy(model)
+    from agents.controllers import make_controller
+
+    return make_controller(agent, env, **(params or {}))
+
+
+def _to_jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_to_jsonable(v) for v in x]
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return x
+    return repr(x)
+
+
+def _info_value(info: dict[str, Any], key: str, i: int, default: float = 0.0) -> Any:
+    """Entry ``i`` of a vector env's info key (Gymnasium dict of arrays with masks)."""
+    if key not in info:
+        return default
+    mask = info.get("_" + key)
+    if mask is not None and not mask[i]:
+        return default
+    return info[key][i]
+
+
+def _run_batch(venv: Any, predictor: Any, seeds: list[int],
+               record: bool) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
+    """One episode per env of ``venv`` (reset with ``seeds``): per-episode metrics, and the
+    trace of env 0 when ``record``."""
+    k = len(seeds)
+    obs, info = venv.reset(seed=list(seeds))
+    structure = getattr(venv, "observation_structure", None)
+    state = None
+    episode_start = np.ones(k, dtype=bool)
+    done = np.zeros(k, dtype=bool)
+    ret = np.zeros(k)
+    length = np.zeros(k, dtype=np.int64)
+    vac_sum = np.zeros(k)
+    act_sum = np.zeros(k)
+    pay_max = np.zeros(k)
+    last: list[dict[str, Any]] = [{} for _ in range(k)]
+    unstable = np.zeros(k, dtype=bool)
+    trace: dict[str, list] | None = None
+    if record:
+        trace = {"obs": [np.array(obs[0])], "action": [], "vacuum": [0.0], "shape_error":
+                 [float(_info_value(info, "shape_error", 0, np.nan))],
+                 "payload_deflection": [0.0], "payload_hung": [False], "time": [0.0]}
+    while not done.all():
+        actions, state = predictor.predict(obs, state=state, episode_start=episode_start,
+                                           deterministic=True)
+        actions = np.asarray(actions, dtype=np.float32).reshape(k, -1)
+        obs, reward, term, trunc, info = venv.step(actions)
+        episode_start = np.zeros(k, dtype=bool)
+        for i in np.flatnonzero(~done):
+            ret[i] += float(reward[i])
+            length[i] += 1
+            vac_sum[i] += float(_info_value(info, "vacuum", i))
+            act_sum[i] += float(_info_value(info, "actuation_cost", i))
+            if bool(_info_value(info, "payload_hung", i, False)):
+                pay_max[i] = max(pay_max[i], float(_info_value(info, "payload_deflection", i)))
+            last[i] = {key: _info_value(info, key, i) for key in
+                       ("shape_error", "payload_deflection", "time", "target_index",
+                        "payload_mass", "payload_step")}
+            if bool(_info_value(info, "unstable", i, False)):
+                unstable[i] = True
+            if trace is not None and i == 0:
+                trace["obs"].append(np.array(obs[0]))
+                trace["action"].append(np.clip(actions[0], 0.0, 1.0))
+                for key in ("vacuum", "shape_error", "payload_deflection", "payload_hung",
+                            "time"):
+                    trace[key].append(_info_value(info, key, 0))
+            if term[i] or trunc[i]:
+                done[i] = True
+    episodes = []
+    for i in range(k):
+        period = float(last[i]["time"]) / max(int(length[i]), 1)
+        episodes.append({
+            "seed": int(seeds[i]), "return": float(ret[i]), "length": int(length[i]),
+            "final_shape_error": float(last[i]["shape_error"]),
+            "payload_deflection": float(pay_max[i]),
+            "final_payload_deflection": float(last[i]["payload_deflection"]),
+            "vacuum_duty": float(vac_sum[i] / max(int(length[i]), 1)),
+            "actuation_energy": float(act_sum[i] * period),
+            "unstable": bool(unstable[i]),
+            "target_index": int(last[i]["target_index"]),
+            "payload_mass": float(last[i]["payload_mass"]),
+            "payload_step": int(last[i]["payload_step"]),
+        })
+    out_trace = None
+    if trace is not None:
+        out_trace = {key: np.asarray(v) for key, v in trace.items()}
+        out_trace["observation_structure"] = structure
+        out_trace["seed"] = int(seeds[0])
+        out_trace["payload_step"] = episodes[0]["payload_step"]
+    return episodes, out_trace
+
+
+def _summary(values: list[float]) -> tuple[float, float, float]:
+    a = np.asarray(values, dtype=np.float64)
+    n = len(a)
+    std = float(a.std(ddof=1)) if n > 1 else 0.0
+    return float(a.mean()), std, std / math.sqrt(n)
+
+
+def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None,
+             num_envs: int = 1, progress: bool = True, *, model: str | None = None,
+             params: dict[str, Any] | None = None, record: bool = False,
+             name: str | None = None) -> dict[str, Any]:
+    """Evaluate one agent on ``episodes`` episodes (episode ``i``: reset seed ``seed + i``).
+
+    ``agent``: a controller name, ``"ppo"`` (with ``model``) or a predictor object (see
+    :func:`make_agent`; ``params`` go to the controller). ``env_kwargs``: arguments of
+    ``JamSegment-v0``. ``num_envs``: episodes per batch (results do not depend on it).
+    ``record``: also return ``"trace"``, the step-by-step record of episode 0 (observations,
+    actions, vacuum, errors) for :func:`plot_episode`.
+
+    Returns a dict: ``agent``, ``episodes``, ``seeds``, ``env_kwargs``, ``mean_return``,
+    ``std_return`` (sample standard deviation), ``stderr_return``, ``returns``, for each
+    metric of the module docstring ``mean_<metric>`` and ``std_<metric>``,
+    ``unstable_count``, and ``per_episode`` (one dict per episode).
+    """
+    from tqdm.auto import tqdm
+
+    from envs.vector import make_vector_env
+
+    if isinstance(episodes, bool) or int(episodes) != episodes or episodes < 1:
+        raise ValueError(f"episodes={episodes!r} must be an integer >= 1")
+    if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
+        raise ValueError(f"num_envs={num_envs!r} must be an integer >= 1")
+    episodes, num_envs = int(episodes), int(num_envs)
+    kwargs = dict(env_kwargs or {})
+    label = name if name is not None else (agent if isinstance(agent, str)
+                                           else type(agent).__name__)
+    k = min(num_envs, episodes)
+    venvs: dict[int, Any] = {k: make_vector_env(k, **kwargs)}
+    predictor = make_agent(agent, venvs[k], model=model, params=params)
+    per_episode: list[dict[str, Any]] = []
+    trace = None
+    bar = tqdm(total=episodes, desc=f"evaluate {label}", unit="ep", disable=not progress,
+               leave=False)
+    try:
+        for start in range(0, episodes, k):
+            seeds = [seed + i for i in range(start, min(start + k, episodes))]
+            n = len(seeds)
+            if n not in venvs:
+                venvs[n] = make_vector_env(n, **kwargs)
+            eps, tr = _run_batch(venvs[n], predictor, seeds, record and start == 0)
+            per_episode += eps
+            trace = tr if tr is not None else trace
+            bar.update(n)
+    finally:
+        bar.close()
+        for v in venvs.values():
+            v.close()
+    returns = [e["return"] for e in per_episode]
+    mean, std, stderr = _summary(returns)
+    result: dict[str, Any] = {
+        "agent": label, "episodes": episodes, "seeds": [seed + i for i in range(episodes)],
+        "env_kwargs": _to_jsonable(kwargs), "num_envs": num_envs,
+        "mean_return": mean, "std_return": std, "stderr_return": stderr, "returns": returns,
+    }
+    if isinstance(agent, str) and agent != "ppo":
+        result["params"] = _to_jsonable(params or {})
+    if model is not None:
+        result["model"] = str(model)
+    for m in METRICS[1:]:
+        mu, sd, _ = _summary([e[m] for e in per_episode])
+        result[f"mean_{m}"] = mu
+        result[f"std_{m}"] = sd
+    result["unstable_count"] = int(sum(e["unstable"] for e in per_episode))
+    result["per_episode"] = per_episode
+    if record:
+        result["trace"] = trace
+    return result
+
+
+def evaluate_agents(agents: list[Any], episodes: int, seed: int,
+                    env_kwargs: dict[str, Any] | None = None, num_envs: int = 1,
+                    progress: bool = True, *, model: str | None = None,
+                    params: dict[str, dict[str, Any]] | None = None,
+                    record: bool = False) -> dict[str, dict[str, Any]]:
+    """:func:`evaluate` each agent on the same seeds; ``{name: result}`` in order.
+    ``params``: controller name -> its constructor parameters."""
+    out: dict[str, dict[str, Any]] = {}
+    for agent in agents:
+        label = agent if isinstance(agent, str) else type(agent).__name__
+        out[label] = evaluate(agent, episodes, seed, env_kwargs, num_envs, progress,
+                              model=model, params=(params or {}).get(label), record=record,
+                              name=label)
+    return out
+
+
+_COLUMNS = (("return", "return", "{:.3f}"), ("final shape err [L]", "final_shape_error",
+                                              "{:.4f}"),
+            ("max payload defl [L]", "payload_deflection", "{:.4f}"),
+            ("vacuum duty", "vacuum_duty", "{:.3f}"),
+            ("act. energy [s]", "actuation_energy", "{:.4f}"))
+
+
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """A plain-text table, one row per agent: mean +- std of each metric, unstable count."""
+    head = ["agent"] + [c[0] for c in _COLUMNS] + ["unstable"]
+    rows = []
+    for name, r in results.items():
+        row = [name]
+        for _, key, fmt in _COLUMNS:
+            row.append(f"{fmt.format(r[f'mean_{key}'])} ± {fmt.format(r[f'std_{key}'])}")
+        row.append(f"{r['unstable_count']}/{r['episodes']}")
+        rows.append(row)
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows, strict=True)]
+    line = "  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))
+    out = [line, "-" * len(line)]
+    out += ["  ".join(str(x).ljust(w) for x, w in zip(row, widths, strict=True))
+            for row in rows]
+    return "\n".join(out)
+
+
+def write_results(results: dict[str, dict[str, Any]], out_dir: str | Path) -> tuple[Path, Path]:
+    """Write ``results.json`` (every field but the traces) and ``results.csv`` (one row per
+    agent: the summary fields) in ``out_dir``; returns both paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    clean = {name: {k: v for k, v in r.items() if k != "trace"} for name, r in results.items()}
+    jpath = out / "results.json"
+    jpath.write_text(json.dumps(_to_jsonable(clean), indent=2) + "\n")
+    fields = ["agent", "episodes", "seed", "mean_return", "std_return", "stderr_return"]
+    for m in METRICS[1:]:
+        fields += [f"mean_{m}", f"std_{m}"]
+    fields.append("unstable_count")
+    cpath = out / "results.csv"
+    with cpath.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for r in clean.values():
+            w.writerow({**{k: r[k] for k in fields if k in r}, "seed": r["seeds"][0]})
+    return jpath, cpath
+
+
+def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Path:
+    """PNG of one recorded episode (``evaluate(..., record=True)["trace"]``): target and
+    actual centreline at a few times, the tip's lateral offset against its target, the shape
+    error and payload deflection, and the vacuum (command, actual) and actuation."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    s = trace["observation_structure"]
+    obs = np.asarray(trace["obs"])
+    n_steps = len(obs) - 1
+    pos = obs[:, s["positions"]].reshape(len(obs), -1, 2)
+    tgt = obs[0, s["target"]].reshape(-1, 2)
+    t = np.asarray(trace["time"], dtype=float)
+    act = np.asarray(trace["action"]).reshape(-1, 2)
+    fig = Figure(figsize=(11, 7.5), dpi=100)
+    FigureCanvasAgg(fig)
+    axs = fig.subplots(2, 2)
+    ax = axs[0, 0]
+    ax.plot(np.r_[0.0, tgt[:, 1]], -np.r_[0.0, tgt[:, 0]], "k--", lw=2, label="target")
+    snaps = sorted({int(round(f * n_steps)) for f in (0.0, 0.1, 0.25, 0.5, 0.75, 1.0)})
+    cmap = matplotlib.colormaps["viridis"]
+    for j, k in enumerate(snaps):
+        ax.plot(np.r_[0.0, pos[k, :, 1]], -np.r_[0.0, pos[k, :, 0]], "-",
+                color=cmap(j / max(len(snaps) - 1, 1)), label=f"t = {t[k]:.2f} s")
+    ax.set_aspect("equal")
+    ax.set_xlabel("lateral n / L")
+    ax.set_ylabel("-(axial s) / L")
+    ax.set_title("centreline (base at the origin)")
+    ax.legend(fontsize=7, loc="lower left")
+    pay_t = None
+    hung = np.asarray(trace["payload_hung"], dtype=bool)
+    if hung.any():
+        pay_t = t[int(np.argmax(hung))]
+    ax = axs[0, 1]
+    ax.plot(t, pos[:, -1, 1], label="tip n / L")
+    ax.axhline(tgt[-1, 1], color="k", ls="--", lw=1, label="target tip n / L")
+    ax.plot(t, pos[:, -1, 0] - pos[0, -1, 0], label="tip s - s(0) / L")
+    ax.set_title("tip trajectory")
+    ax = axs[1, 0]
+    ax.plot(t, trace["shape_error"], label="shape error / L")
+    ax.plot(t, trace["payload_deflection"], label="payload deflection / L")
+    ax.set_title("errors")
+    ax = axs[1, 1]
+    ta = t[1:]
+    ax.step(ta, act[:, 0], where="post", label="vacuum command")
+    ax.plot(t, trace["vacuum"], label="vacuum (actual)")
+    ax.step(ta, act[:, 1], where="post", label="actuation")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title("inputs")
+    for ax in (axs[0, 1], axs[1, 0], axs[1, 1]):
+        if pay_t is not None:
+            ax.axvline(pay_t, color="grey", ls=":", lw=1, label="payload hung")
+        ax.set_xlabel("time [s]")
+        ax.legend(fontsize=7)
+    fig.suptitle(title or f"episode seed {trace['seed']}")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+def record_video(agent: Any, seed: int, path: str | Path,
+                 env_kwargs: dict[str, Any] | None = None, *, model: str | None = None,
+                 params: dict[str, Any] | None = None, fps: int | None = None) -> Path:
+    """GIF of one episode (reset seed ``seed``) from the env's ``rgb_array`` frames,
+    written with matplotlib's ``PillowWriter``."""
+    import gymnasium
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    import jamgym  # noqa: F401  (registers the ids)
+
+    env = gymnasium.make("JamSegment-v0", render_mode="rgb_array", **(env_kwargs or {}))
+    try:
+        predictor = make_agent(agent, env, model=model, params=params)
+        obs, _ = env.reset(seed=seed)
+        frames = [env.render()]
+        state, start, done = None, True, False
+        while not done:
+            action, state = predictor.predict(obs, state=state,
+                                              episode_start=np.array([start]),
+                                              deterministic=True)
+            start = False
+            obs, _, term, trunc, _ = env.step(np.asarray(action, dtype=np.float32))
+            frames.append(env.render())
+            done = term or trunc
+        fps = fps or int(env.metadata.get("render_fps", 50))
+    finally:
+        env.close()
+    h, w = frames[0].shape[:2]
+    fig = Figure(figsize=(w / 100, h / 100), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_axis_off()
+    im = ax.imshow(frames[0])
+
+    def update(i: int):
+        im.set_data(frames[i])
+        return (im,)
+
+    anim = FuncAnimation(fig, update, frames=len(frames), blit=True)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(str(path), writer=PillowWriter(fps=min(fps, 50)))
+    return path
+
+
+# ---------------------------------------------------------------------- command line
+def _run(args: argparse.Namespace) -> int:
+    agents: list[str] = []
+    for a in args.agent:
+        if a == "all":
+            agents += [n for n in AGENTS if n != "ppo" or args.model is not None]
+        else:
+            agents.append(a)
+    agents = list(dict.fromkeys(agents))
+    if "ppo" in agents and args.model is None:
+        raise SystemExit("jamgym evaluate: --agent ppo needs --model PATH")
+    env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    if not isinstance(env_kwargs, dict):
+        raise SystemExit(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    params = json.loads(args.params) if args.params else {}
+    if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
+        raise SystemExit("--params must be a JSON object {agent: {parameter: value}}")
+    results = evaluate_agents(agents, args.episodes, args.seed, env_kwargs, args.num_envs,
+                              progress=not args.no_progress, model=args.model, params=params,
+                              record=args.plot)
+    print(f"{args.episodes} episodes per agent, reset seeds {args.seed}.."
+          f"{args.seed + args.episodes - 1}; mean ± std over episodes")
+    print(format_table(results))
+    jpath, cpath = write_results(results, args.out)
+    print(f"wrote {jpath} and {cpath}")
+    for name, r in results.items():
+        if args.plot:
+            p = plot_episode(r["trace"], Path(args.out) / f"episode_{name}.png",
+                             title=f"{name}, seed {args.seed}")
+            print(f"wrote {p}")
+        if args.video:
+            p = record_video(name, args.seed, Path(args.out) / f"episode_{name}.gif",
+                             env_kwargs, model=args.model, params=params.get(name))
+            print(f"wrote {p}")
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register the ``evaluate`` subcommand."""
+    p = sub.add_parser("evaluate", help="evaluate controllers or a PPO policy on JamSegment-v0",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--agent", action="append", required=True,
+                   choices=list(AGENTS) + ["all"],
+                   help="agent to evaluate (repeat for several; 'all': every controller, and "
+                        "ppo when --model is given)")
+    p.add_argument("--model", default=None,
+                   help="PPO run directory or model .zip (for --agent ppo)")
+    p.add_argument("--episodes", type=int, default=10, help="episodes per agent")
+    p.add_argument("--seed", type=int, default=0, help="reset seed of episode 0 (i: seed+i)")
+    p.add_argument("--num-envs", type=int, default=1, help="episodes run in parallel")
+    p.add_argument("--out", default="out/evaluate",
+                   help="output folder (results.json, results.csv, plots)")
+    p.add_argument("--env-kwargs", default=None,
+                   help='JamSegment-v0 arguments as JSON, e.g. \'{"episode_length": 20}\'')
+    p.add_argument("--params", default=None,
+                   help='controller parameters as JSON, e.g. \'{"pid": {"kp": 2.0}}\'')
+    p.add_argument("--plot", action="store_true", help="PNG of the first episode per agent")
+    p.add_argument("--video", action="store_true", help="GIF of the first episode per agent")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run)

@@ -1,0 +1,87 @@
+# PPO hyperparameters for `jamgym train ppo`, keyed by environment id.
+#
+# `default` holds every key (Stable-Baselines3's PPO defaults where it has one); an env
+# id's section overrides some of them (the dicts `policy_kwargs` and `normalize` are merged
+# key by key). `--hyperparams FILE` overrides again, with a file of the same form (keyed by
+# `default` / env id) or a flat mapping. Unknown keys are errors. Steps are env steps
+# summed over the `n_envs` envs (SB3's `num_timesteps`); a run stops at the first rollout
+# boundary (n_steps * n_envs) at or after its target.
+
+default:
+  n_timesteps: 1000000    # total env steps when --timesteps is not given
+  n_envs: 1
+  policy: MlpPolicy
+  n_steps: 2048           # steps per env per rollout
+  batch_size: 64
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4   # or "lin_3e-4": linear decay to 0 over the run
+  ent_coef: 0.0
+  vf_coef: 0.5
+  clip_range: 0.2
+  max_grad_norm: 0.5
+  target_kl: null
+  normalize_advantage: true
+  rescale_actions: true   # learn actions in [-1, 1], mapped onto the env's Box
+  device: cpu
+  policy_kwargs:
+    net_arch: {pi: [64, 64], vf: [64, 64]}
+    activation_fn: tanh
+    log_std_init: 0.0
+    ortho_init: true
+  normalize:              # VecNormalize
+    norm_obs: true
+    norm_reward: true
+    clip_obs: 10.0
+    clip_reward: 10.0
+  eval_freq: 10000        # env steps between evaluations (0: none)
+  eval_episodes: 10       # episodes per evaluation, held-out seeds 10000 + i
+  checkpoint_freq: 10000  # env steps between checkpoints (0: only the final one)
+
+# Budget: the DEM physics is slow (~9 control steps/s per core for the default segment,
+# ~17/s on 2 cores with the native vector env), so the default run is 50k env steps: about
+# an hour on a 2-core laptop. An episode is 100
+# control steps; per-step rewards are about -0.01 to -0.3 (returns -1 to -30), with a rare
+# large penalty (~-400) when the simulation diverges.
+JamSegment-v0:
+  # ~500 episodes; the first rollout boundary at or after it is 50176 steps
+  n_timesteps: 50000
+  # the native vector env steps all segments in one call, in parallel over the cores:
+  # 4 keeps 2 cores busy and gives 4 decorrelated episodes per rollout
+  n_envs: 4
+  # 256 steps per env = 1024 steps (~10 episodes) per update: ~49 PPO updates in the
+  # budget (SB3's 2048 x 4 would give only 6); 256 > the 100-step episode, so most
+  # advantages are computed over whole episodes rather than bootstrapped
+  n_steps: 256
+  # 16 minibatches of 64, 10 epochs: 160 gradient steps per update make the most of each
+  # expensive sample, while the clip range (0.2) keeps each update small
+  batch_size: 64
+  n_epochs: 10
+  # horizon 1 / (1 - gamma) = 100 steps = one episode: the payload comes at 40-60% of the
+  # episode and the vacuum (time constant 0.15 s = 7.5 steps) must be raised before it
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  # no entropy bonus: exploration comes from log_std_init; a budget this small cannot
+  # afford paying for extra randomness
+  ent_coef: 0.0
+  policy_kwargs:
+    # a small MLP: the observation (124 entries) is a low-dimensional, well-scaled state
+    net_arch: {pi: [64, 64], vf: [64, 64]}
+    # std exp(-1) = 0.37 in [-1, 1] units (18% of the action range): wide enough to find
+    # the targets' tendon range (40-80%), narrow enough to hold a shape; the fresh policy
+    # starts at half vacuum and half actuation (rescale_actions)
+    log_std_init: -1.0
+  normalize:
+    # positions (~0.1-1 L), velocities and flags differ in scale: normalise observations;
+    # returns of -1 to -30 scaled to unit std condition the value loss; clip_reward bounds
+    # the divergence penalty after scaling
+    norm_obs: true
+    norm_reward: true
+  # 5 evaluations over the run (and one at step 0), each 8 episodes (800 env steps, one
+  # batch of 8 envs: ~10% of the training time); checkpoints as often (at most ~10 min of
+  # training lost to an interruption)
+  eval_freq: 10000
+  eval_episodes: 8
+  checkpoint_freq: 10000
