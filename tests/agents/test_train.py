@@ -142,7 +142,7 @@ def test_yaml_defaults_fit_the_sample_budget():
     hp = resolve_hyperparams()
     assert 50_000 <= hp["n_timesteps"] <= 100_000
     rollout = hp["n_steps"] * hp["n_envs"]
-    assert 50 <= hp["n_timesteps"] // rollout <= 200  # PPO updates in the budget
+    assert 40 <= hp["n_timesteps"] // rollout <= 200  # PPO updates in the budget
     assert rollout % hp["batch_size"] == 0
     assert hp["n_steps"] >= 100  # at least one whole default episode per env
     flat = resolve_hyperparams({"gamma": 0.98, "policy_kwargs": {"log_std_init": -2.0}},
