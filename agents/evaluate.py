@@ -102,6 +102,11 @@ def _run_batch(venv: Any, predictor: Any, seeds: list[int],
     k = len(seeds)
     obs, info = venv.reset(seed=list(seeds))
     structure = getattr(venv, "observation_structure", None)
+    if structure is None and record:
+        from agents.controllers import control_spec
+
+        structure = control_spec(venv, feedforward=((0.0, 0.0), (1.0, 1.0))) \
+            .observation_structure
     state = None
     episode_start = np.ones(k, dtype=bool)
     done = np.zeros(k, dtype=bool)
@@ -329,17 +334,16 @@ def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Pa
     FigureCanvasAgg(fig)
     axs = fig.subplots(2, 2)
     ax = axs[0, 0]
-    ax.plot(np.r_[0.0, tgt[:, 1]], -np.r_[0.0, tgt[:, 0]], "k--", lw=2, label="target")
+    ax.plot(np.r_[0.0, tgt[:, 0]], np.r_[0.0, tgt[:, 1]], "k--", lw=2, label="target")
     snaps = sorted({int(round(f * n_steps)) for f in (0.0, 0.1, 0.25, 0.5, 0.75, 1.0)})
     cmap = matplotlib.colormaps["viridis"]
     for j, k in enumerate(snaps):
-        ax.plot(np.r_[0.0, pos[k, :, 1]], -np.r_[0.0, pos[k, :, 0]], "-",
+        ax.plot(np.r_[0.0, pos[k, :, 0]], np.r_[0.0, pos[k, :, 1]], "-",
                 color=cmap(j / max(len(snaps) - 1, 1)), label=f"t = {t[k]:.2f} s")
-    ax.set_aspect("equal")
-    ax.set_xlabel("lateral n / L")
-    ax.set_ylabel("-(axial s) / L")
-    ax.set_title("centreline (base at the origin)")
-    ax.legend(fontsize=7, loc="lower left")
+    ax.set_xlabel("axial s / L (from the base)")
+    ax.set_ylabel("lateral n / L (scale exaggerated)")
+    ax.set_title("centreline")
+    ax.legend(fontsize=7, loc="upper left")
     pay_t = None
     hung = np.asarray(trace["payload_hung"], dtype=bool)
     if hung.any():
@@ -437,6 +441,10 @@ def _run(args: argparse.Namespace) -> int:
     env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
     if not isinstance(env_kwargs, dict):
         raise SystemExit(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    if isinstance(env_kwargs.get("config"), dict):  # SegmentConfig fields, as for training
+        from jamgym import SegmentConfig
+
+        env_kwargs["config"] = SegmentConfig(**env_kwargs["config"])
     params = json.loads(args.params) if args.params else {}
     if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
         raise SystemExit("--params must be a JSON object {agent: {parameter: value}}")

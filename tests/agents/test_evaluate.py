@@ -1,0 +1,98 @@
+"""``agents.evaluate`` and ``jamgym evaluate``: determinism, batch size, metrics, files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from agents.cli import main
+from agents.evaluate import evaluate
+
+#: tiny episodes: 10 control steps of 5 ms, one target (0.6 of the tendon maximum); the
+#: payload is hung at step 4-6
+KW = {"control_period": 0.005, "episode_length": 10, "target_actuations": [0.6]}
+
+
+def test_evaluate_is_deterministic_and_independent_of_the_batch_size():
+    a = evaluate("bang-bang", 3, 7, KW, num_envs=1, progress=False)
+    b = evaluate("bang-bang", 3, 7, KW, num_envs=2, progress=False)  # a batch of 2, then 1
+    c = evaluate("bang-bang", 3, 7, KW, num_envs=1, progress=False)
+    assert a["per_episode"] == b["per_episode"] == c["per_episode"]
+    assert a["seeds"] == [7, 8, 9] and [e["seed"] for e in a["per_episode"]] == [7, 8, 9]
+    assert a["num_envs"] == 1 and b["num_envs"] == 2
+    eps = a["per_episode"]
+    assert len({e["payload_mass"] for e in eps}) == 3  # the seeds drive the episodes
+    assert all(e["length"] == 10 and not e["unstable"] for e in eps)
+    r = np.array(a["returns"])
+    assert a["mean_return"] == pytest.approx(r.mean())
+    assert a["std_return"] == pytest.approx(r.std(ddof=1))
+    assert a["stderr_return"] == pytest.approx(r.std(ddof=1) / math.sqrt(3))
+    assert a["env_kwargs"] == KW
+
+
+def test_metrics_follow_their_definitions():
+    never = evaluate("never-jam", 1, 0, KW, progress=False, record=True)
+    always = evaluate("always-jam", 1, 0, KW, progress=False)
+    (n,), (a,) = never["per_episode"], always["per_episode"]
+    assert n["vacuum_duty"] == 0.0 and a["vacuum_duty"] > 0.1
+    trace = never["trace"]
+    period = trace["time"][-1] / 10  # the simulated control period, ~0.005 s
+    assert period == pytest.approx(0.005, rel=1e-2)
+    # a = 0.6 (the target's feed-forward) at every step: sum a^2 dt
+    assert n["actuation_energy"] == pytest.approx(10 * 0.36 * period, rel=1e-6)
+    assert n["payload_deflection"] >= n["final_payload_deflection"] > 0.0
+    assert trace["obs"].shape == (11, 124) and trace["action"].shape == (10, 2)
+    assert trace["shape_error"][-1] == pytest.approx(n["final_shape_error"])
+    assert max(trace["payload_deflection"]) == pytest.approx(n["payload_deflection"])
+    assert np.mean(trace["vacuum"][1:]) == pytest.approx(n["vacuum_duty"])
+
+
+def test_cli_writes_results_and_plots(tmp_path, capsys):
+    argv = ["evaluate", "--agent", "pid", "--agent", "open-loop", "--episodes", "2",
+            "--seed", "1", "--out", str(tmp_path), "--plot", "--no-progress",
+            "--env-kwargs", json.dumps(KW), "--params", '{"pid": {"kp": 3.0}}']
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert list(results) == ["pid", "open-loop"]
+    for name, r in results.items():
+        assert name in out
+        assert r["seeds"] == [1, 2] and len(r["returns"]) == 2
+        assert r["mean_return"] == pytest.approx(np.mean(r["returns"]))
+        assert r["env_kwargs"] == KW
+        assert (tmp_path / f"episode_{name}.png").stat().st_size > 10_000
+    assert results["pid"]["params"] == {"kp": 3.0}
+    with (tmp_path / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["agent"] for r in rows] == ["pid", "open-loop"]
+    for row in rows:
+        assert float(row["mean_return"]) == pytest.approx(results[row["agent"]]["mean_return"])
+        assert int(row["unstable_count"]) == 0
+
+
+def test_cli_all_agents_and_video(tmp_path, capsys):
+    assert main(["evaluate", "--agent", "all", "--episodes", "1", "--out", str(tmp_path),
+                 "--no-progress", "--env-kwargs", json.dumps(KW)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert list(results) == ["pid", "bang-bang", "never-jam", "always-jam", "open-loop"]
+    table = capsys.readouterr().out
+    assert all(name in table for name in results)
+    # every agent met the same episode
+    assert len({r["per_episode"][0]["payload_mass"] for r in results.values()}) == 1
+    gif_dir = tmp_path / "gif"
+    assert main(["evaluate", "--agent", "never-jam", "--episodes", "1", "--out", str(gif_dir),
+                 "--no-progress", "--video", "--env-kwargs",
+                 json.dumps(dict(KW, episode_length=4))]) == 0
+    from PIL import Image
+
+    with Image.open(gif_dir / "episode_never-jam.gif") as im:
+        assert im.format == "GIF" and im.n_frames == 5  # the reset frame and 4 steps
+
+
+def test_cli_rejects_ppo_without_a_model(tmp_path):
+    with pytest.raises(SystemExit, match="--model"):
+        main(["evaluate", "--agent", "ppo", "--out", str(tmp_path)])
