@@ -245,7 +245,7 @@ def test_pickle_round_trip_continues_the_episode(env):
 # tendon vented. Control period 0.04 s, 20 steps (0.8 s), payload hung at step 10.
 PHYS = dict(control_period=0.04, episode_length=20, target_actuations=(0.7,),
             payload_time_range=(0.5, 0.5))
-SEEDS = (0, 1, 2)
+SEEDS = tuple(range(6))
 
 
 def _never_jam(a):
@@ -256,46 +256,71 @@ def _bend_jam_relax(a):
     return lambda k: (0.0 if k < 4 else 1.0, a if k < 8 else 0.0)
 
 
-def _episode(e, seed, policy):
-    e.reset(seed=seed)
-    total, tips, info = 0.0, [], {}
-    for k in range(e.episode_length):
-        _, r, terminated, _, info = e.step(np.array(policy(k), np.float32))
-        total += r
-        tips.append(info.get("tip_deflection", math.nan))
-        if terminated:
-            break
-    return total, info, tips
+def _jam_then_bend(a):
+    """Jamming before bending: full vacuum from the start, the tendon held throughout."""
+    return lambda k: (1.0, a)
 
 
-def _compare(e, record_property, tag):
+def _episodes(kwargs, seeds, policy):
+    """Returns, final infos and tip-deflection histories of one open-loop policy over
+    ``seeds``, run side by side in the native vector env (one episode per sub-env)."""
+    from envs.vector import make_vector_env
+
+    vec = make_vector_env(len(seeds), autoreset_mode="Disabled", **kwargs)
+    try:
+        vec.reset(seed=list(seeds))
+        n = len(seeds)
+        total = np.zeros(n)
+        alive = np.ones(n, dtype=bool)
+        unstable = np.zeros(n, dtype=bool)
+        tips = [[] for _ in range(n)]
+        for k in range(kwargs["episode_length"]):
+            act = np.tile(np.array(policy(k), np.float32), (n, 1))
+            _, r, terminated, truncated, info = vec.step(act)
+            total += np.where(alive, r, 0.0)
+            for i in np.flatnonzero(alive):
+                tips[i].append(float(info["tip_deflection"][i]))
+            unstable |= alive & np.asarray(info["unstable"], dtype=bool)
+            alive &= ~(terminated | truncated)
+            if not alive.any():
+                break
+    finally:
+        vec.close()
+    return total, unstable, tips
+
+
+def _compare(kwargs, record_property, tag):
+    a = kwargs["target_actuations"][0]
+    base, _, _ = _episodes(kwargs, SEEDS, _never_jam(a))
+    first, _, _ = _episodes(kwargs, SEEDS, _jam_then_bend(a))
+    jam, unstable, tips = _episodes(kwargs, SEEDS, _bend_jam_relax(a))
     rows = []
-    a = e.target_actuations[0]
-    for seed in SEEDS:
-        base, _, _ = _episode(e, seed, _never_jam(a))
-        jam, info, tips = _episode(e, seed, _bend_jam_relax(a))
-        rows.append((seed, base, jam, info["unstable"], tips))
-        print(f"\n{tag} seed {seed}: never jam {base:.3f}, bend-jam-relax {jam:.3f}"
-              f"{' (diverged)' if info['unstable'] else ''}, final tip "
-              f"{1e3 * tips[-1]:.1f} mm, tip drift over the last 10 steps "
-              f"{1e3 * (max(tips[-10:]) - min(tips[-10:])):.2f} mm")
-    record_property(f"{tag}_returns", [r[:4] for r in rows])
+    for q, seed in enumerate(SEEDS):
+        rows.append((seed, base[q], first[q], jam[q], bool(unstable[q]), tips[q]))
+        print(f"\n{tag} seed {seed}: never jam {base[q]:.3f}, jam then bend {first[q]:.3f}, "
+              f"bend-jam-relax {jam[q]:.3f}{' (diverged)' if unstable[q] else ''}, final tip "
+              f"{1e3 * tips[q][-1]:.1f} mm, tip drift over the last 10 steps "
+              f"{1e3 * (max(tips[q][-10:]) - min(tips[q][-10:])):.2f} mm")
+    record_property(f"{tag}_returns", [r[:5] for r in rows])
     return rows
 
 
-def test_bend_jam_relax_beats_never_jam_default(record_property):
-    e = JamSegmentEnv(**PHYS)
-    rows = _compare(e, record_property, "default")
-    assert all(jam > base for _, base, jam, _, _ in rows), rows
+def test_bend_jam_relax_beats_never_jam_and_jam_first_default(record_property):
+    rows = _compare(PHYS, record_property, "default")
+    assert all(jam > base and jam > first for _, base, first, jam, _, _ in rows), rows
+    # clearly: by more than the seed-to-seed spread of the differences
+    d_base = np.array([jam - base for _, base, _, jam, _, _ in rows])
+    d_first = np.array([jam - first for _, _, first, jam, _, _ in rows])
+    assert d_base.mean() > 2 * d_base.std() and d_first.mean() > 2 * d_first.std(), rows
 
 
-def test_bend_jam_relax_beats_never_jam_without_gravity(record_property):
+def test_bend_jam_relax_beats_never_jam_and_jam_first_without_gravity(record_property):
     """Without gravity the beads stay spread over the sleeve, and jamming locks the bend
     (the tip holds still after the tendon is released, with or without the payload, which
     then only adds inertia)."""
-    e = JamSegmentEnv(SegmentConfig(gravity=(0.0, 0.0)), max_actuation=0.5, **PHYS)
-    rows = _compare(e, record_property, "zero_g")
-    for _, base, jam, unstable, tips in rows:
+    kwargs = dict(PHYS, config=SegmentConfig(gravity=(0.0, 0.0)), max_actuation=0.5)
+    rows = _compare(kwargs, record_property, "zero_g")
+    for _, base, first, jam, unstable, tips in rows:
         assert not unstable
-        assert jam > base
+        assert jam > base and jam > first
         assert max(tips[-10:]) - min(tips[-10:]) < 1e-3  # locked: < 1 mm of drift
