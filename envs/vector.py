@@ -173,7 +173,8 @@ class JamSegmentVectorEnv(VectorEnv):
         chunks = [n for n, _, _ in plans[0]]
         worlds = [e.segment.world for e in envs]
         errors: list[SimulationError | None]
-        reached = [len(chunks)] * len(envs)  # chunk each env stopped in (len: none)
+        # pressure model: the chunk each env stopped in (len(chunks): none)
+        reached = [len(chunks)] * len(envs)
         if self._pressure_model:
             pressure = np.array([[m * self._p_max for _, m, _ in p] for p in plans])
             steps0 = [w.steps for w in worlds]
@@ -193,7 +194,6 @@ class JamSegmentVectorEnv(VectorEnv):
                                   strict=True):
                     if err is not None:
                         errors[k] = err
-                        reached[k] = c
                     else:
                         envs[k]._vacuum = plans[k][c][2]
         out = {}

@@ -91,6 +91,20 @@ def test_native_equals_sync_step_for_step(mode):
         sync.close()
 
 
+def test_native_equals_sync_with_the_stiffness_jamming_model():
+    """The proposal's segment stiffens its contacts with the vacuum (no pressure): the
+    vector env then runs one batched call per vacuum sub-interval."""
+    kw = dict(KW, config=SegmentConfig.proposal(), control_period=0.02)
+    native = make_vector_env(2, **kw)
+    sync = gym.make_vec("JamSegment-v0", num_envs=2, vectorization_mode="sync", **kw)
+    try:
+        assert not native.unwrapped._pressure_model
+        _compare(native, sync, 6)
+    finally:
+        native.close()
+        sync.close()
+
+
 def test_native_equals_single_envs_and_async():
     native = make_vector_env(2, **KW)
     singles = [gym.make("JamSegment-v0", **KW) for _ in range(2)]
