@@ -438,13 +438,12 @@ def _run(args: argparse.Namespace) -> int:
     agents = list(dict.fromkeys(agents))
     if "ppo" in agents and args.model is None:
         raise SystemExit("jamgym evaluate: --agent ppo needs --model PATH")
-    env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
-    if not isinstance(env_kwargs, dict):
-        raise SystemExit(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
-    if isinstance(env_kwargs.get("config"), dict):  # SegmentConfig fields, as for training
-        from jamgym import SegmentConfig
+    from agents.train import parse_env_kwargs  # the training command's parser (no torch)
 
-        env_kwargs["config"] = SegmentConfig(**env_kwargs["config"])
+    try:
+        env_kwargs = parse_env_kwargs(args.env_kwargs)
+    except (TypeError, ValueError) as err:
+        raise SystemExit(f"jamgym evaluate: --env-kwargs: {err}") from None
     params = json.loads(args.params) if args.params else {}
     if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
         raise SystemExit("--params must be a JSON object {agent: {parameter: value}}")

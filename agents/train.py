@@ -58,7 +58,7 @@ import numpy as np
 
 __all__ = ["train", "load_policy", "resolve_hyperparams", "PolicyPredictor", "TrainConfigError",
            "run_config", "env_kwargs_of", "plot_learning_curve", "ENV_ID", "EVAL_SEED_BASE",
-           "HYPERPARAMS_FILE", "add_parser"]
+           "HYPERPARAMS_FILE", "add_parser", "parse_env_kwargs"]
 
 ENV_ID = "JamSegment-v0"
 #: evaluation episode ``i`` is reset with seed ``EVAL_SEED_BASE + i``
@@ -356,6 +356,13 @@ def _make_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
         raise TypeError(f"env_kwargs config must be a mapping of SegmentConfig fields, "
                         f"got {cfg!r}")
     return out
+
+
+def parse_env_kwargs(env_kwargs: Mapping[str, Any] | str | None) -> dict[str, Any]:
+    """``JamSegment-v0`` arguments from a mapping or a JSON object string (as the command
+    lines take them: ``config`` as a dict of ``SegmentConfig`` fields, lists as tuples),
+    checked against the env's parameters; ready for ``gymnasium.make``."""
+    return _make_env_kwargs(_normalise_env_kwargs(env_kwargs))
 
 
 # ====================================================================== run files
@@ -884,7 +891,7 @@ def env_kwargs_of(path: str | os.PathLike) -> dict[str, Any]:
     ``SegmentConfig``), ready for ``gymnasium.make`` / ``make_vector_env``; ``{}`` if
     ``path`` belongs to no run."""
     cfg = run_config(path)
-    return _make_env_kwargs(_normalise_env_kwargs(cfg.get("env_kwargs") or {})) if cfg else {}
+    return parse_env_kwargs(cfg.get("env_kwargs") or {}) if cfg else {}
 
 
 class PolicyPredictor:
