@@ -37,10 +37,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="out/demo", help="output folder for PNG files")
     p.set_defaults(func=_demo)
     # the agents' subcommands register themselves (heavy imports stay inside their handlers)
-    from agents import evaluate, train
+    from agents import evaluate, studies, train
 
     evaluate.add_parser(sub)
     train.add_parser(sub)
+    studies.add_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -46,6 +46,11 @@ Protocol
     combines the line's residual (one degree of freedom: hysteresis, frictional slip and
     nonlinearity) and the propagated window standard errors.
 
+    *Deflection* (:func:`steady_deflection`): at the prepared equilibrium a prescribed tip
+    load (a transverse force and a payload mass) is ramped on (raised cosine over
+    ``load_ramp``) and the segment settles; the result is the tip displacement from the
+    unloaded equilibrium, transverse and axial, with the windows' standard errors.
+
     *Shape locking* (:func:`shape_locking`): rest, tendon bend, vacuum ramp, tendon
     release, each settled to equilibrium (same criterion).
 """
@@ -61,8 +66,9 @@ from ._checks import check_int, check_real
 from .segment import Segment, SegmentConfig
 from .world import SimulationError
 
-__all__ = ["Window", "StiffnessResult", "ShapeLockResult", "prepare", "settle", "ramp_vacuum",
-           "ramp_load", "tip_stiffness", "shape_locking", "shape_locking_sweep",
+__all__ = ["Window", "StiffnessResult", "DeflectionResult", "ShapeLockResult", "prepare",
+           "settle", "ramp_vacuum", "ramp_load", "tip_stiffness", "steady_deflection",
+           "shape_locking", "shape_locking_sweep",
            "translational_kinetic_energy", "elastic_energy"]
 
 DEFAULT_DAMPING = 20.0  # 1/s
@@ -136,6 +142,38 @@ class StiffnessResult:
     def relative_err(self) -> float:
         """stiffness_err / stiffness."""
         return self.stiffness_err / self.stiffness
+
+
+@dataclass(frozen=True)
+class DeflectionResult:
+    """Steady tip displacement under a prescribed load (see :func:`steady_deflection`).
+
+    Attributes:
+        deflection: transverse tip displacement (along ``seg.normal``) from the unloaded
+            equilibrium, m.
+        deflection_err: its one-sigma uncertainty (window standard errors), m.
+        axial: tip displacement along the rest axis (base to tip) from the unloaded
+            equilibrium, m, at the ends of the two windows (negative: the tip moves
+            toward the base).
+        vacuum, seed, tip_force, payload: the arguments (N, kg).
+        windows: the equilibrium windows, unloaded and loaded.
+        sim_time: total simulated time, s.
+    """
+
+    deflection: float
+    deflection_err: float
+    axial: float
+    vacuum: float
+    seed: int
+    tip_force: float
+    payload: float
+    windows: tuple[Window, ...]
+    sim_time: float
+
+    @property
+    def converged(self) -> bool:
+        """Both states reached the equilibrium criterion."""
+        return all(w.converged for w in self.windows)
 
 
 @dataclass(frozen=True)
@@ -386,6 +424,43 @@ def tip_stiffness(config: SegmentConfig, vacuum: float, seed: int = 0, load: flo
         displacement_errs=tuple(float(v) for v in es),
         fit_residuals=tuple(float(v) for v in resid), windows=tuple(windows),
         prepare_time=float(t_prep), sim_time=float(seg.time))
+
+
+def steady_deflection(config: SegmentConfig, vacuum: float, seed: int = 0,
+                      tip_force: float = 0.2, payload: float = 0.0, *,
+                      damping_rate: float | None = DEFAULT_DAMPING, ramp_time: float = 0.05,
+                      ramp_steps: int = 25, load_ramp: float = 0.1,
+                      settle_kw: dict | None = None) -> DeflectionResult:
+    """Steady tip displacement of ``config`` at ``vacuum`` under a transverse tip force
+    ``tip_force`` (N, along ``seg.normal``) and a tip payload ``payload`` (kg).
+
+    The segment is prepared (:func:`prepare`), both loads are ramped on together
+    (raised cosine over ``load_ramp`` s) and the segment settles (:func:`settle`).
+    Displacements are window means relative to the unloaded equilibrium. Pure function
+    of its arguments.
+    """
+    tip_force = check_real("tip_force", tip_force)
+    payload = check_real("payload", payload, 0.0, None)
+    kw = dict(settle_kw or {})
+    seg, w0 = prepare(config, vacuum, seed, damping_rate=damping_rate, ramp_time=ramp_time,
+                      ramp_steps=ramp_steps, settle_kw=kw)
+    axis = np.asarray(seg.config.axis)
+    base = seg.world.positions[seg.parts.core[0]]
+    x0 = float((seg.tip_position() - base) @ axis)
+    nrm = seg.normal
+
+    def load(a: float) -> None:
+        seg.set_tip_force(a * tip_force * nrm)
+        seg.set_payload(a * payload)
+
+    ramp_load(seg, load, 0.0, 1.0, load_ramp)
+    w1 = settle(seg, w0.mean, **kw)
+    x1 = float((seg.tip_position() - base) @ axis)
+    return DeflectionResult(
+        deflection=float(w1.mean - w0.mean),
+        deflection_err=float(math.hypot(w0.stderr, w1.stderr)), axial=x1 - x0,
+        vacuum=float(vacuum), seed=int(seed), tip_force=float(tip_force),
+        payload=float(payload), windows=(w0, w1), sim_time=float(seg.time))
 
 
 def shape_locking(config: SegmentConfig, tension: float, vacuum: float = 1.0, seed: int = 0,

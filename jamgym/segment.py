@@ -730,6 +730,17 @@ class Segment:
         return float((self.tip_position() - base) @ self._nrm)
 
     @property
+    def mass(self) -> float:
+        """Physical mass of the planar slice (core, beads, membrane and caps; the true
+        weights, not the scaled inertia), kg."""
+        return float(self._true_mass.sum())
+
+    @property
+    def bead_mass(self) -> float:
+        """Physical mass of the bead sleeve, kg."""
+        return float(self._true_mass[self.parts.beads].sum())
+
+    @property
     def normal(self) -> np.ndarray:
         """Left unit normal of the rest axis (the transverse direction)."""
         return self._nrm.copy()
