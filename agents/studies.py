@@ -80,7 +80,7 @@ def sweep_main(args: argparse.Namespace) -> int:
                     base=_base(args.base), out=args.out, backend=args.backend,
                     workers=args.workers, address=args.address,
                     retry_failed=args.retry_failed, progress=not args.quiet,
-                    plot=not args.no_plot, meta={"argv": sys.argv})
+                    plot=not args.no_plot, meta={"argv": sys.argv}, cache=args.cache)
     quantity = "stiffness" if args.measure == "stiffness" else (
         "deflection" if args.measure == "deflection" else None)
     if quantity:
@@ -175,6 +175,9 @@ def add_parser(sub) -> None:
     p.add_argument("--base", choices=("default", "proposal"), default="default",
                    help="design the points modify")
     p.add_argument("--out", default="out/sweep", help="output folder (cache, tables, plots)")
+    p.add_argument("--cache", default=None,
+                   help="cache folder (default OUT/cache; share one between sweeps, or use "
+                        "an optimize run's OUT/cache)")
     p.add_argument("--retry-failed", action="store_true",
                    help="recompute tasks whose cached outcome is a failure")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG plots")

@@ -24,9 +24,17 @@ Protocol
     1. ``|u| t_ref <= max(rel_tol |x - x_prev|, abs_tol)``: the drift would move the tip by
        less than ``rel_tol`` (0.2 %) of the last load step's displacement (or ``abs_tol``,
        0.2 um) in ``t_ref``; for an exponential approach at rate ``1/t_ref`` or faster
-       this bounds what is left to go; and
+       this bounds what is left to go;
     2. the translational kinetic energy of the free particles is below ``ke_tol`` (1e-3)
-       of the elastic energy in contacts, bonds and bending.
+       of the elastic energy in contacts, bonds and bending; and
+    3. the unbalanced-force ratio (:func:`unbalanced_force`: the summed net force on the
+       free particles over the summed magnitudes of the external loads and contact
+       forces, Yade's criterion with the loads in the scale so that a contact-free bare
+       core has one) is below ``force_tol`` (1e-4).
+
+    Measured at equilibrium in the default segment: (3) is ~3e-7 vented and ~1e-8 jammed;
+    right after a load step it rises to ~2e-3, so (3) rejects a passing transient that the
+    window criteria might miss.
 
     Spin is left out of (2): membrane and core particles keep a free spin that nothing damps
     (no rolling friction, no background damping of rotation; ~150-250 rad/s, ~2e-5 J in the
@@ -69,7 +77,7 @@ from .world import SimulationError
 __all__ = ["Window", "StiffnessResult", "DeflectionResult", "ShapeLockResult", "prepare",
            "settle", "ramp_vacuum", "ramp_load", "tip_stiffness", "steady_deflection",
            "shape_locking", "shape_locking_sweep",
-           "translational_kinetic_energy", "elastic_energy"]
+           "translational_kinetic_energy", "elastic_energy", "unbalanced_force"]
 
 DEFAULT_DAMPING = 20.0  # 1/s
 
@@ -88,6 +96,7 @@ class Window:
         drift: ``|velocity| t_ref``, the displacement the drift would add in ``t_ref``, m.
         tol: the drift tolerance the window was judged against, m.
         ke_ratio: translational kinetic energy / elastic energy at the window's end.
+        unbalanced: unbalanced-force ratio at the window's end (:func:`unbalanced_force`).
         settle_time: simulated time from the start of the settling to the window's end, s.
         converged: both criteria met (False: ``max_settle`` ran out first).
     """
@@ -99,6 +108,7 @@ class Window:
     drift: float
     tol: float
     ke_ratio: float
+    unbalanced: float
     settle_time: float
     converged: bool
 
@@ -235,6 +245,22 @@ def translational_kinetic_energy(seg: Segment) -> float:
     return float(0.5 * (w.masses[free] * (v * v).sum(axis=1)).sum())
 
 
+def unbalanced_force(seg: Segment) -> float:
+    """Unbalanced-force ratio: ``sum_i |F_i| / (sum_i |F_ext,i| + sum_c |F_c|)`` over the
+    free particles ``i`` (net force including weights, loads and damping) and the contacts
+    ``c`` (normal and tangential force). 0 at static equilibrium; 0 if nothing is loaded."""
+    w = seg.world
+    free = ~w.fixed
+    net = float(np.linalg.norm(w.forces[free], axis=1).sum())
+    c = w.contacts()
+    fc = float(np.hypot(c.normal_forces, np.linalg.norm(c.tangential_forces, axis=1)).sum())
+    fe = float(np.linalg.norm(seg.external_forces()[free], axis=1).sum())
+    scale = fc + fe
+    if scale == 0.0:
+        return 0.0 if net == 0.0 else math.inf
+    return net / scale
+
+
 def elastic_energy(seg: Segment) -> float:
     """Elastic energy in contacts, bonds and bending, J (the segment has no walls)."""
     w = seg.world
@@ -284,7 +310,8 @@ def ramp_load(seg: Segment, setter, start, end, duration: float = 0.1,
 def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
            sample_dt: float = 5e-4, min_settle: float = 0.0, max_settle: float = 3.0,
            t_ref: float = 0.2, rel_tol: float = 2e-3, abs_tol: float = 2e-7,
-           ke_tol: float = 1e-3, n_batches: int = 5, history: list | None = None) -> Window:
+           ke_tol: float = 1e-3, force_tol: float = 1e-4, n_batches: int = 5,
+           history: list | None = None) -> Window:
     """Run ``seg`` until its tip is in equilibrium (criterion: the module docstring).
 
     Args:
@@ -300,9 +327,11 @@ def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
             tolerance for ``t_ref`` s of checks in a row.
         rel_tol, abs_tol: drift tolerances (relative to the step, absolute in m).
         ke_tol: bound on translational kinetic energy / elastic energy.
+        force_tol: bound on the unbalanced-force ratio (:func:`unbalanced_force`).
         n_batches: batches for the standard error of the window mean.
         history: if given, a list to which every check appends
-            ``(time, mean, drift, tol, ke_ratio)`` (time from the start of the settling).
+            ``(time, mean, drift, tol, ke_ratio, unbalanced)`` (time from the start of
+            the settling).
     """
     window = check_real("window", window, 0.0, None, lo_open=True)
     sample_dt = check_real("sample_dt", sample_dt, 0.0, window, lo_open=True)
@@ -339,9 +368,10 @@ def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
         el = elastic_energy(seg)
         ke = translational_kinetic_energy(seg)
         ke_ratio = ke / el if el > 0 else (0.0 if ke == 0 else math.inf)
-        meets = drift <= tol and ke_ratio <= ke_tol
+        unb = unbalanced_force(seg)
+        meets = drift <= tol and ke_ratio <= ke_tol and unb <= force_tol
         if history is not None:
-            history.append((float(t[k - 1]), mean, drift, tol, float(ke_ratio)))
+            history.append((float(t[k - 1]), mean, drift, tol, float(ke_ratio), unb))
         if not meets:
             k_ok = -1
         elif k_ok < 0:
@@ -352,7 +382,8 @@ def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
             stderr = float(batches.std(ddof=1) / math.sqrt(n_batches))
             return Window(mean=mean, stderr=stderr, scatter=float(xw.std()),
                           velocity=float(velocity), drift=drift, tol=tol,
-                          ke_ratio=float(ke_ratio), settle_time=float(t[k - 1]),
+                          ke_ratio=float(ke_ratio), unbalanced=unb,
+                          settle_time=float(t[k - 1]),
                           converged=bool(ok))
 
 

@@ -117,7 +117,7 @@ def _measure_designs(base: SegmentConfig, designs: Sequence[Mapping], seeds: Seq
     """Vented and jammed stiffness (means over seeds) of each design (``base`` with the
     design's fields), all measured in one sweep."""
     points = [{**d, "vacuum": v} for d in designs for v in (0.0, float(vacuum))]
-    res = run_sweep(points, seeds, base=base, out=cache_dir, backend=backend,
+    res = run_sweep(points, seeds, base=base, cache=cache_dir, backend=backend,
                     measure_kw=measure_kw, progress=False)
     per = 2 * len(seeds)
     out = []
@@ -194,7 +194,7 @@ def optimize(n_trials: int = 40, *, space: Mapping[str, Dimension] | None = None
         raise ValueError(f"mass_budget={mass_budget!r} must be > 0 kg")
     max_rejects = 20 * n_trials if max_rejects is None else int(max_rejects)
     out = None if out is None else Path(out)
-    cache_dir = None if out is None else out
+    cache_dir = None if out is None else out / "cache"
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     if sampler == "tpe":
         smp = optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
@@ -286,48 +286,61 @@ def optimize(n_trials: int = 40, *, space: Mapping[str, Dimension] | None = None
 
 
 def plot_front(result: OptimizeResult, path: str | os.PathLike) -> Path:
-    """Scatter of every measured design, the Pareto front and the reference designs
-    (log-log: vented stiffness against jammed stiffness)."""
+    """Every measured design, the Pareto front and the reference designs (log-log: vented
+    against jammed stiffness); left the searched designs, right an overview that also
+    holds the reference designs (the proposal's lies far from the others)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     ok = [r for r in result.trials if r.get("status") == "ok"]
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
-    if ok:
-        sc = ax.scatter([r["k_vented"] for r in ok], [r["k_jammed"] for r in ok],
-                        c=[r["mass"] * 1e3 for r in ok], cmap="viridis", s=22,
-                        label="designs measured")
-        fig.colorbar(sc, ax=ax, label="mass of the slice (g)")
-    if result.front:
-        ax.step([r["k_vented"] for r in result.front], [r["k_jammed"] for r in result.front],
-                where="post", color="C3", lw=1.5, label="Pareto front")
+    refs = [r for r in result.references if r.get("status") == "ok"]
+    fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.8))
     marks = {"default": ("*", "C1", 220), "proposal": ("D", "k", 70)}
-    for r in result.references:
-        if r.get("status") == "ok":
-            m, c, s = marks.get(r["design"], ("s", "C2", 60))
-            ax.scatter([r["k_vented"]], [r["k_jammed"]], marker=m, color=c, s=s,
+    sc = None
+    for ax in axes:
+        if ok:
+            sc = ax.scatter([r["k_vented"] for r in ok], [r["k_jammed"] for r in ok],
+                            c=[r["mass"] * 1e3 for r in ok], cmap="viridis", s=22,
+                            label=f"designs measured ({len(ok)})")
+        if result.front:
+            ax.step([r["k_vented"] for r in result.front],
+                    [r["k_jammed"] for r in result.front], where="post", color="C3", lw=1.5,
+                    label="Pareto front")
+        for r in refs:
+            m, c, size = marks.get(r["design"], ("s", "C2", 60))
+            ax.scatter([r["k_vented"]], [r["k_jammed"]], marker=m, color=c, s=size,
                        edgecolor="k", zorder=5,
-                       label=f"{r['design']} design (ratio {r['ratio']:.3g})")
-    lo = min([r["k_vented"] for r in ok + [x for x in result.references
-                                             if x.get("status") == "ok"]] or [1.0])
-    hi = max([r["k_jammed"] for r in ok + [x for x in result.references
-                                             if x.get("status") == "ok"]] or [10.0])
-    for ratio in (1, 10, 100, 1000):
-        xs = np.array([lo / 2, hi * 2])
-        ax.plot(xs, ratio * xs, color="0.8", lw=0.8, zorder=0)
-        if lo * ratio < hi * 2:
-            ax.text(lo * 0.6, lo * 0.6 * ratio, f"{ratio}x", color="0.55", fontsize=7)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlim(lo / 2, None)
-    ax.set_ylim(None, hi * 2)
-    ax.set_xlabel("vented tip stiffness (N/m): lower is more compliant")
-    ax.set_ylabel("jammed tip stiffness (N/m): higher is more rigid")
-    ax.set_title(f"compliance-rigidity trade-off, mass <= {result.mass_budget * 1e3:.0f} g")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="lower right")
+                       label=f"{r['design']} design (jammed/vented {r['ratio']:.3g})")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+        ax.set_xlabel("vented tip stiffness (N/m): lower is more compliant")
+    pts = ok + [r for r in refs if r["design"] == "default"]
+    if pts:
+        kv = [r["k_vented"] for r in pts]
+        kj = [r["k_jammed"] for r in pts]
+        axes[0].set_xlim(min(kv) / 1.3, max(kv) * 1.3)
+        axes[0].set_ylim(min(kj) / 1.3, max(kj) * 1.3)
+    allp = ok + refs
+    if allp:
+        lo = min(min(r["k_vented"] for r in allp), min(r["k_jammed"] for r in allp)) / 2
+        hi = max(max(r["k_vented"] for r in allp), max(r["k_jammed"] for r in allp)) * 2
+        xs = np.array([lo, hi])
+        for ratio in (1, 10, 100, 1000):
+            axes[1].plot(xs, ratio * xs, color="0.8", lw=0.8, zorder=0)
+            if lo * ratio * 1.5 < hi:
+                axes[1].text(lo * 1.5, lo * 1.5 * ratio * 1.3, f"jammed = {ratio}x vented",
+                             color="0.5", fontsize=7)
+        axes[1].set_xlim(lo, hi)
+        axes[1].set_ylim(lo, hi)
+    axes[0].set_ylabel("jammed tip stiffness (N/m): higher is more rigid")
+    axes[0].set_title(f"searched designs, mass <= {result.mass_budget * 1e3:.0f} g")
+    axes[1].set_title("overview with the reference designs")
+    axes[1].legend(fontsize=7, loc="lower right")
+    if sc is not None:
+        fig.colorbar(sc, ax=axes[1], label="mass of the slice (g)")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)

@@ -649,11 +649,7 @@ class Segment:
 
     def _apply_loads(self) -> None:
         w = self.world
-        g = np.asarray(self.config.gravity)
-        weight = self._true_mass[:, None] * g[None, :]
-        tip = int(self.parts.core[-1])
-        weight[tip] += self._payload * g + self._tip_force
-        w.set_external_force(np.arange(w.n), weight)
+        w.set_external_force(np.arange(w.n), self.external_forces())
         w.set_tendon_tension(self._tendon, self._tendon_tension)
 
     def set_vacuum(self, level: float) -> None:
@@ -728,6 +724,14 @@ class Segment:
         """Tip displacement transverse to the rest axis (along the left normal), m."""
         base = self.world.positions[self.parts.core[0]]
         return float((self.tip_position() - base) @ self._nrm)
+
+    def external_forces(self) -> np.ndarray:
+        """External force on every particle (true weights, payload weight, tip force), N,
+        shape (n, 2); the tendon is not included."""
+        g = np.asarray(self.config.gravity)
+        f = self._true_mass[:, None] * g[None, :]
+        f[int(self.parts.core[-1])] += self._payload * g + self._tip_force
+        return f
 
     @property
     def mass(self) -> float:

@@ -664,7 +664,8 @@ def run_sweep(points: Sequence[Mapping], seeds: Iterable[int] = (0,), *,
               backend: str | Any = "local", workers: int | None = None,
               address: str | None = None, retry_failed: bool = False,
               progress: bool = True, plot: bool = False,
-              meta: Mapping | None = None) -> SweepResult:
+              meta: Mapping | None = None,
+              cache: str | os.PathLike | None = None) -> SweepResult:
     """Measure every point for every seed (see the module docstring).
 
     Args:
@@ -684,12 +685,17 @@ def run_sweep(points: Sequence[Mapping], seeds: Iterable[int] = (0,), *,
         progress: show a progress bar with the estimated finish time.
         plot: write the sweep's plots (:mod:`jamgym.sweep_plots`) into ``out``.
         meta: extra entries for ``sweep.json`` (the command line, say).
+        cache: cache folder (default ``out/cache``; given without ``out``, the results are
+            cached but no tables are written).
     """
     t0 = time.perf_counter()
     tasks = make_tasks(points, seeds, measure=measure, measure_kw=measure_kw, base=base)
     params = _params_of([t.point for t in tasks])
     out = None if out is None else Path(out)
-    cache = None if out is None else Cache(out / "cache")
+    if cache is not None:
+        cache = Cache(cache)
+    elif out is not None:
+        cache = Cache(out / "cache")
     rows: list[dict | None] = [None] * len(tasks)
     todo: list[Task] = []
     n_cached = n_failed = 0

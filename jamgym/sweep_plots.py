@@ -7,7 +7,8 @@ range) and leaves failed rows out. What is drawn depends on what the sweep varie
 - ``<q>_vs_<param>.png``: against each varied design parameter, one line per vacuum
   level (the other parameters at each of their values);
 - ``heatmap_<a>_<b>.png``: over two varied parameters (vacuum included), one panel per
-  value combination of the rest, log colour scale for the stiffness;
+  value combination of the rest, log colour scale for the stiffness; a cell whose every
+  seed failed (a design that cannot be built, say) reads "failed";
 - ``ratio.png``: the jammed/vented stiffness ratio (highest vacuum over vacuum 0) per
   design, per seed, then averaged.
 """
@@ -66,8 +67,8 @@ def _bars(agg: dict, ks: Sequence) -> tuple[list, list]:
 
 def ratios(rows: Sequence[Mapping], design: Sequence[str],
            quantity: str = "stiffness") -> dict:
-    """Jammed/vented ratio per design: ``{design values: (mean, std, n, v_high)}``; per
-    seed, ``quantity`` at the highest vacuum over that at vacuum 0."""
+    """Jammed/vented ratio per design: ``{design values: (mean, std, n, v_high, min,
+    max)}``; per seed, ``quantity`` at the highest vacuum over that at vacuum 0."""
     by: dict = defaultdict(dict)
     for r in rows:
         if r.get("status") == "ok" and r.get(quantity) is not None:
@@ -81,7 +82,7 @@ def ratios(rows: Sequence[Mapping], design: Sequence[str],
             per[d].append(levels[vh] / levels[0.0])
             high[d] = vh
     return {d: (float(np.mean(v)), float(np.std(v, ddof=1)) if len(v) > 1 else 0.0, len(v),
-                high[d]) for d, v in per.items()}
+                high[d], float(np.min(v)), float(np.max(v))) for d, v in per.items()}
 
 
 def _fmt(name: str, value) -> str:
@@ -116,6 +117,8 @@ def plot_sweep(rows: Sequence[Mapping], params: Sequence[str], out: str | os.Pat
     plt = _plt()
     varied = _varied(ok, params)
     design = [p for p in varied if p != "vacuum"]
+    fixed = _desc([p for p in params if p not in varied],
+                  [ok[0].get(p) for p in params if p not in varied])
     log = quantity == "stiffness"
     paths = []
 
@@ -169,8 +172,10 @@ def plot_sweep(rows: Sequence[Mapping], params: Sequence[str], out: str | os.Pat
         rest = [q for q in varied if q not in (a, b)]
         agg = aggregate(ok, rest + [a, b], quantity)
         combos = sorted({k[:-2] for k in agg})
-        xa = sorted({k[-2] for k in agg})
-        xb = sorted({k[-1] for k in agg})
+        # axes from every row, so that designs that failed for every seed show as such
+        xa = sorted({r.get(a) for r in rows if r.get(a) is not None})
+        xb = sorted({r.get(b) for r in rows if r.get(b) is not None})
+        tried = {tuple(r.get(q) for q in rest + [a, b]) for r in rows}
         ncol = min(len(combos), 3)
         nrow = math.ceil(len(combos) / ncol)
         fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.8 * nrow), squeeze=False)
@@ -195,10 +200,10 @@ def plot_sweep(rows: Sequence[Mapping], params: Sequence[str], out: str | os.Pat
                     if np.isfinite(z[j, i]):
                         ax.text(i, j, f"{z[j, i]:.3g}", ha="center", va="center",
                                 fontsize=7, color="w")
-                    else:
+                    elif combo + (xa[i], xb[j]) in tried:
                         ax.text(i, j, "failed", ha="center", va="center", fontsize=7,
                                 color="k")
-            ax.set_title(_desc(rest, combo) or quantity,
+            ax.set_title(", ".join(x for x in (_desc(rest, combo), fixed) if x) or quantity,
                          fontsize=8)
             fig.colorbar(im, ax=ax, label=_label(quantity))
         for ax in list(axes.flat)[len(combos):]:
@@ -212,15 +217,20 @@ def plot_sweep(rows: Sequence[Mapping], params: Sequence[str], out: str | os.Pat
             ds = sorted(rat)
             if len(design) == 1 or len(ds) == 1:
                 x = [d[0] for d in ds] if design else [0.0]
-                ax.errorbar(x, [rat[d][0] for d in ds], yerr=[rat[d][1] for d in ds],
-                            marker="o", capsize=3, label="mean +- sd over seeds")
+                m = [rat[d][0] for d in ds]
+                err = [[mk - rat[d][4] for mk, d in zip(m, ds, strict=True)],
+                       [rat[d][5] - mk for mk, d in zip(m, ds, strict=True)]]
+                ax.errorbar(x, m, yerr=err, marker="o", capsize=3,
+                            label="mean and range over seeds")
                 if design:
                     ax.set_xlabel(_label(design[0]))
                 else:
                     ax.set_xticks([0.0], ["design"])
             else:
-                ax.bar(range(len(ds)), [rat[d][0] for d in ds], yerr=[rat[d][1] for d in ds],
-                       capsize=3)
+                m = [rat[d][0] for d in ds]
+                ax.bar(range(len(ds)), m, capsize=3,
+                       yerr=[[mk - rat[d][4] for mk, d in zip(m, ds, strict=True)],
+                             [rat[d][5] - mk for mk, d in zip(m, ds, strict=True)]])
                 ax.set_xticks(range(len(ds)),
                               [_desc(design, d) or "design"
                                for d in ds], rotation=30, ha="right", fontsize=7)

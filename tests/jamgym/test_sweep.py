@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from jamgym import SegmentConfig
-from jamgym.measure import steady_deflection
+from jamgym import Segment, SegmentConfig
+from jamgym.measure import settle, steady_deflection, unbalanced_force
 from jamgym.optimize import Dimension, optimize, pareto_front
 from jamgym.sweep import Cache, grid, make_tasks, parse_param, read_points, read_table, run_sweep
 from jamgym.sweep_plots import plot_sweep, ratios
@@ -120,6 +120,19 @@ def test_steady_deflection_of_the_bare_core_is_FL3_over_3EI():
     m = 1e-4
     res = steady_deflection(cfg, 0.0, tip_force=0.0, payload=m)
     assert res.deflection == pytest.approx(-m * 9.81 * cfg.length**3 / (3 * cfg.EI), rel=0.02)
+
+
+def test_equilibrium_criterion_is_checked():
+    seg = Segment(BARE.with_(damping_rate=20.0))
+    assert unbalanced_force(seg) == 0.0  # straight, unloaded: nothing to balance
+    seg.set_tip_force(1e-3 * seg.normal)  # a sudden load: the core rings
+    early = settle(seg, 0.0, max_settle=0.15)
+    assert not early.converged
+    assert early.unbalanced > 1e-4 or early.drift > early.tol or early.ke_ratio > 1e-3
+    late = settle(seg, 0.0)
+    assert late.converged
+    assert late.unbalanced <= 1e-4 and late.ke_ratio <= 1e-3 and late.drift <= late.tol
+    assert late.mean == pytest.approx(1e-3 * BARE.length**3 / (3 * BARE.EI), rel=0.02)
 
 
 # ---------------------------------------------------------------------- cache, resume
@@ -248,9 +261,9 @@ def test_plots_and_ratio(tmp_path):
     rows.append({"friction": 0.1, "bead_radius": 1e-3, "vacuum": 1.0, "seed": 2,
                  "status": "failed", "error": "x"})
     rat = ratios(rows, ["friction", "bead_radius"])
-    for _d, (mean, sd, n, vh) in rat.items():
+    for _d, (mean, sd, n, vh, lo, hi) in rat.items():
         assert mean == pytest.approx(10.0) and sd == pytest.approx(0.0, abs=1e-12)
-        assert n == 2 and vh == 1.0
+        assert n == 2 and vh == 1.0 and lo == pytest.approx(10.0) == hi
     paths = plot_sweep(rows, ["friction", "bead_radius", "vacuum"], tmp_path)
     names = {p.name for p in paths}
     assert {"stiffness_vs_vacuum.png", "stiffness_vs_friction.png",
@@ -298,3 +311,11 @@ def test_optimize_respects_the_mass_budget(tmp_path):
     assert res.front and all(f in ok for f in res.front)
     for name in ("trials.csv", "pareto.csv", "pareto.png", "optimize.json"):
         assert (tmp_path / name).exists()
+    # the search is deterministic for its seed, so a rerun asks for the same designs and
+    # takes every measurement from the cache
+    n_cached = len(Cache(tmp_path / "cache"))
+    again = optimize(4, space=space, base=base, mass_budget=budget, backend="serial",
+                     out=tmp_path, progress=False, references=False,
+                     measure_kw={"load": 2e-4})
+    assert len(Cache(tmp_path / "cache")) == n_cached == 8
+    assert again.trials == res.trials
