@@ -5,10 +5,11 @@ range) and leaves failed rows out. What is drawn depends on what the sweep varie
 
 - ``<q>_vs_vacuum.png``: the quantity against vacuum, one line per design;
 - ``<q>_vs_<param>.png``: against each varied design parameter, one line per vacuum
-  level (the other parameters at each of their values);
-- ``heatmap_<a>_<b>.png``: over two varied parameters (vacuum included), one panel per
-  value combination of the rest, log colour scale for the stiffness; a cell whose every
-  seed failed (a design that cannot be built, say) reads "failed";
+  level (the other parameters at each of their values; parameters that vary together
+  with it, as in a points file, ride along);
+- ``heatmap_<a>_<b>.png``: over two independently varied parameters (vacuum included),
+  one panel per value combination of the rest, log colour scale for the stiffness; a
+  cell whose every seed failed (a design that cannot be built, say) reads "failed";
 - ``ratio.png``: the jammed/vented stiffness ratio (highest vacuum over vacuum 0) per
   design, per seed, then averaged.
 """
@@ -45,6 +46,16 @@ def _label(name: str) -> str:
 
 def _varied(rows: Sequence[Mapping], params: Sequence[str]) -> list[str]:
     return [p for p in params if len({r.get(p) for r in rows}) > 1]
+
+
+def _determines(rows: Sequence[Mapping], p: str, q: str) -> bool:
+    """Each value of ``p`` comes with one value of ``q`` (co-varied, as in a points file
+    that scales the sleeve with the bead radius)."""
+    seen: dict = {}
+    for r in rows:
+        if seen.setdefault(r.get(p), r.get(q)) != r.get(q):
+            return False
+    return True
 
 
 def aggregate(rows: Sequence[Mapping], keys: Sequence[str], quantity: str) -> dict:
@@ -149,7 +160,7 @@ def plot_sweep(rows: Sequence[Mapping], params: Sequence[str], out: str | os.Pat
         save(fig, f"{quantity}_vs_vacuum.png")
 
     for p in design:
-        rest = [q for q in varied if q != p]
+        rest = [q for q in varied if q != p and not _determines(ok, p, q)]
         agg = aggregate(ok, rest + [p], quantity)
         fig, ax = plt.subplots(figsize=(6, 4.2))
         for other in sorted({k[:-1] for k in agg}):
@@ -169,7 +180,9 @@ def plot_sweep(rows: Sequence[Mapping], params: Sequence[str], out: str | os.Pat
         save(fig, f"{quantity}_vs_{p}.png")
 
     for a, b in itertools.combinations(varied, 2):
-        rest = [q for q in varied if q not in (a, b)]
+        if _determines(ok, a, b) or _determines(ok, b, a):
+            continue  # co-varied: a line, not a map
+        rest = [q for q in varied if q not in (a, b) and not _determines(ok, a, q)]
         agg = aggregate(ok, rest + [a, b], quantity)
         combos = sorted({k[:-2] for k in agg})
         # axes from every row, so that designs that failed for every seed show as such
@@ -178,7 +191,9 @@ def plot_sweep(rows: Sequence[Mapping], params: Sequence[str], out: str | os.Pat
         tried = {tuple(r.get(q) for q in rest + [a, b]) for r in rows}
         ncol = min(len(combos), 3)
         nrow = math.ceil(len(combos) / ncol)
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.8 * nrow), squeeze=False)
+        w = max(4.6, 0.85 * len(xa) + 2.2)
+        fig, axes = plt.subplots(nrow, ncol, figsize=(w * ncol, max(3.8, 0.5 * len(xb) + 2) *
+                                                      nrow), squeeze=False)
         vals = [agg[k][0] for k in agg]
         pos = [v for v in vals if v > 0]
         from matplotlib.colors import LogNorm, Normalize
@@ -198,8 +213,9 @@ def plot_sweep(rows: Sequence[Mapping], params: Sequence[str], out: str | os.Pat
             for i in range(len(xa)):
                 for j in range(len(xb)):
                     if np.isfinite(z[j, i]):
-                        ax.text(i, j, f"{z[j, i]:.3g}", ha="center", va="center",
-                                fontsize=7, color="w")
+                        val = z[j, i]
+                        ax.text(i, j, f"{val:.0f}" if abs(val) >= 100 else f"{val:.3g}",
+                                ha="center", va="center", fontsize=7, color="w")
                     elif combo + (xa[i], xb[j]) in tried:
                         ax.text(i, j, "failed", ha="center", va="center", fontsize=7,
                                 color="k")
