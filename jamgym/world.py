@@ -18,6 +18,7 @@ from ._checks import as_points, as_vector, check_choice, check_int, check_real
 from .config import ContactModel
 from .kernels import contact as _ck
 from .kernels import integrate as _ik
+from .kernels import rod as _rod
 
 __all__ = ["World", "Contacts", "SimulationError", "step_worlds"]
 
@@ -158,6 +159,12 @@ class World:
         self._tanchor = np.zeros((0, 3))
         self._ttension = np.zeros(0)
         self._bscal = np.zeros(2)  # pressure (Pa), background damping rate (1/s)
+        # 3D discrete elastic rods; see kernels/rod.py
+        self._redge = np.zeros((0, 2), dtype=np.int64)
+        self._rjoint = np.zeros((0, 2), dtype=np.int64)
+        self._rstate = np.zeros((0, _rod.N_STATE))
+        self._rjpar = np.zeros((0, _rod.N_JPAR))
+        self._rods: list[tuple[int, int]] = []  # first edge, edge count
         self._need_rebuild = True
         self._have_forces = False
         self._inv_cache: np.ndarray | None = None
@@ -558,6 +565,125 @@ class World:
         self._ttension = np.concatenate([self._ttension, [0.0]])
         return len(self._tnode) - 1
 
+    def add_rod(self, nodes, bending_stiffness: float, twist_stiffness: float = 0.0,
+                twist_inertia=0.0, clamp_direction=None, clamp_director=None) -> int:
+        """A 3D discrete elastic rod (Bergou et al. 2008) through ``nodes`` (dim=3).
+
+        Isotropic bending ``EI |kb|^2 / (2 lbar)`` at every interior node and twist
+        ``GJ m^2 / (2 lbar)`` between consecutive edges, each edge carrying a twist angle
+        (a degree of freedom with rotational inertia ``twist_inertia``) on a reference
+        frame that is parallel-transported as the edge turns (:mod:`kernels.rod`). The
+        rest shape is straight and untwisted. Stretching is not included: add bonds.
+
+        Args:
+            nodes: user indices along the rod (>= 2).
+            bending_stiffness: EI, N m^2.
+            twist_stiffness: GJ, N m^2 (0: no twist energy).
+            twist_inertia: rotational inertia of each edge about its tangent, kg m^2
+                (``rho J l``; scalar or one per edge; 0 holds that edge's twist fixed).
+            clamp_direction: clamp the rod before its first node: the tangent there is
+                held along this vector and the material frame at its base is
+                ``clamp_director`` (default: any unit vector normal to it). ``None``: a
+                free first end.
+
+        The rod's bending and twist are not part of :attr:`critical_dt`: choose ``dt``
+        below ``2 / omega`` of their stiffest mode. Returns the rod index.
+        """
+        if self._dim != 3:
+            raise ValueError("add_rod is the 3D rod (dim=3); use add_bending in 2D")
+        nd = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        if len(nd) < 2 or nd.min() < 0 or nd.max() >= self.n:
+            raise ValueError(f"add_rod: need >= 2 nodes in [0, {self.n - 1}], got {len(nd)}")
+        ne = len(nd) - 1
+        ei = check_real("bending_stiffness", bending_stiffness, 0.0, None)
+        gj = check_real("twist_stiffness", twist_stiffness, 0.0, None)
+        inertia = self._per_item("twist_inertia", twist_inertia, ne)
+        x = self._user(self._x)
+        e = x[nd[1:]] - x[nd[:-1]]
+        ln = np.linalg.norm(e, axis=1)
+        if (ln == 0).any():
+            raise ValueError("add_rod: consecutive nodes must not coincide")
+        t = e / ln[:, None]
+        u = np.zeros((ne, 3))
+        jpar = []
+        joints = []
+        e0 = len(self._redge)
+        if clamp_direction is not None:
+            cd = as_vector("clamp_direction", clamp_direction, 3)
+            cd = cd / np.linalg.norm(cd)
+            if clamp_director is None:
+                trial = np.eye(3)[int(np.argmin(np.abs(cd)))]
+                cu = np.cross(cd, trial)
+            else:
+                cu = as_vector("clamp_director", clamp_director, 3)
+                cu = cu - (cu @ cd) * cd
+            if np.linalg.norm(cu) == 0:
+                raise ValueError("add_rod: clamp_director must not be along clamp_direction")
+            cu = cu / np.linalg.norm(cu)
+            jp = np.zeros(_rod.N_JPAR)
+            jp[[_rod.J_EI, _rod.J_GJ, _rod.J_LBAR]] = ei, gj, 0.5 * ln[0]
+            jp[_rod.J_E:_rod.J_E + 3] = cd * ln[0]
+            jp[_rod.J_U:_rod.J_U + 3] = cu
+            jpar.append(jp)
+            joints.append((-1, e0))
+            prev_u, prev_t = cu, cd
+        else:
+            trial = np.eye(3)[int(np.argmin(np.abs(t[0])))]
+            prev_u = np.cross(t[0], trial)
+            prev_u /= np.linalg.norm(prev_u)
+            prev_t = t[0]
+        for k in range(ne):  # untwisted: each director is its predecessor transported
+            uk = _parallel(prev_u, prev_t, t[k])
+            u[k] = uk / np.linalg.norm(uk)
+            prev_u, prev_t = u[k], t[k]
+        for k in range(1, ne):
+            jp = np.zeros(_rod.N_JPAR)
+            jp[[_rod.J_EI, _rod.J_GJ, _rod.J_LBAR]] = ei, gj, 0.5 * (ln[k - 1] + ln[k])
+            jpar.append(jp)
+            joints.append((e0 + k - 1, e0 + k))
+        st = np.zeros((ne, _rod.N_STATE))
+        st[:, _rod.S_I] = inertia
+        st[:, _rod.S_U:_rod.S_U + 3] = u
+        st[:, _rod.S_T:_rod.S_T + 3] = t
+        self._redge = np.concatenate([self._redge, np.stack([nd[:-1], nd[1:]], axis=1)])
+        self._rjoint = np.concatenate([self._rjoint,
+                                       np.array(joints, dtype=np.int64).reshape(-1, 2)])
+        self._rstate = np.concatenate([self._rstate, st])
+        self._rjpar = np.concatenate([self._rjpar, np.array(jpar).reshape(-1, _rod.N_JPAR)])
+        self._rods.append((e0, ne))
+        self._have_forces = False
+        return len(self._rods) - 1
+
+    def _rod_edges(self, rod: int) -> slice:
+        rod = check_int("rod", rod, 0, len(self._rods) - 1)
+        e0, ne = self._rods[rod]
+        return slice(e0, e0 + ne)
+
+    def rod_twist(self, rod: int) -> np.ndarray:
+        """Twist angle of every edge of ``rod`` relative to its reference frame, rad."""
+        return self._rstate[self._rod_edges(rod), _rod.S_TH].copy()
+
+    def rod_twist_rate(self, rod: int) -> np.ndarray:
+        """Twist rate of every edge of ``rod``, rad/s."""
+        return self._rstate[self._rod_edges(rod), _rod.S_OM].copy()
+
+    def rod_frames(self, rod: int) -> tuple[np.ndarray, np.ndarray]:
+        """Material frame of every edge of ``rod``: (tangents, first material directors
+        ``cos(theta) u + sin(theta) t x u``), each (n_edges, 3), as of the last step."""
+        st = self._rstate[self._rod_edges(rod)]
+        u = st[:, _rod.S_U:_rod.S_U + 3]
+        t = st[:, _rod.S_T:_rod.S_T + 3]
+        th = st[:, _rod.S_TH][:, None]
+        return t.copy(), np.cos(th) * u + np.sin(th) * np.cross(t, u)
+
+    def set_rod_torque(self, rod: int, torque) -> None:
+        """External twisting moment on each edge of ``rod`` about its tangent, N m (scalar
+        or one per edge)."""
+        sl = self._rod_edges(rod)
+        n = sl.stop - sl.start
+        self._rstate[sl, _rod.S_TEXT] = self._per_item("torque", torque, n, lo=None)
+        self._have_forces = False
+
     def set_tendon_tension(self, tendon: int, tension: float) -> None:
         """Set tendon ``tendon``'s tension, N (>= 0)."""
         tendon = check_int("tendon", tendon, 0, len(self._tnode) - 1)
@@ -578,8 +704,8 @@ class World:
         self._dt_checked = False
 
     def bonded_energy(self) -> dict:
-        """Elastic energy (J) of bonds and bending, and the pressure loops' enclosed area
-        times depth (m^3; the pressure work is ``-p dV``)."""
+        """Elastic energy (J) of bonds and bending (3D rods: bending and twist), and the
+        pressure loops' enclosed area times depth (m^3; the pressure work is ``-p dV``)."""
         from .kernels.bonded import bend_energy_2d
 
         x = self._user(self._x)
@@ -592,7 +718,15 @@ class World:
             else 0.0
         a, b = x[self._pidx[:, 0]], x[self._pidx[:, 1]]
         vol = float((0.5 * (a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]) * self._pdepth).sum())
-        return {"bond": e_bond, "bending": e_bend, "pressure_volume": vol}
+        e_rod = 0.0
+        if len(self._redge):
+            st = self._rstate.copy()
+            xi = np.zeros((self.n, 3))
+            xi[:, : self._dim] = x
+            _rod.update_frames(xi, ident, self._redge, st)
+            e_rod = float(_rod.rod_forces(xi, np.zeros_like(xi), ident, self._redge,
+                                          self._rjoint, st, self._rjpar.copy()))
+        return {"bond": e_bond, "bending": e_bend + e_rod, "pressure_volume": vol}
 
     def _pairs(self, name: str, pairs, width: int) -> np.ndarray:
         p = np.asarray(pairs, dtype=np.int64).reshape(-1, width)
@@ -757,7 +891,8 @@ class World:
             self._wcp, self._need_rebuild, self._have_forces,
             self.parallel if parallel is None else parallel,
             (self._bidx, self._bpar, self._tidx, self._tpar, self._pidx, self._pdepth,
-             self._tnode, self._tanchor, self._ttension), self._bscal,
+             self._tnode, self._tanchor, self._ttension, self._redge, self._rjoint,
+             self._rstate, self._rjpar), self._bscal,
             np.inf if self._max_speed is None else self._max_speed**2)
 
     def _loop_done(self, status, done, bad, nreb, need, start, nbr, hist, rhist,
@@ -874,7 +1009,8 @@ class World:
     _STATE = ("_x", "_v", "_w", "_f", "_t", "_fext", "_xref", "_rad", "_inv_m", "_inv_I",
               "_fixed", "_ids", "_wp", "_wn", "_wv", "_whist", "_wrhist", "_start",
               "_nbr", "_hist", "_rhist", "_excl", "_mass_by_id", "_rho_by_id", "_bidx", "_bpar",
-              "_tidx", "_tpar", "_pidx", "_pdepth", "_tnode", "_tanchor", "_ttension", "_bscal")
+              "_tidx", "_tpar", "_pidx", "_pdepth", "_tnode", "_tanchor", "_ttension", "_bscal",
+              "_redge", "_rjoint", "_rstate", "_rjpar")
 
     def get_state(self) -> dict:
         """A deep copy of the full dynamic state (restoring it replays bit for bit)."""
@@ -895,6 +1031,13 @@ class World:
         self.contact = state["contact"]
         self._inv_cache = None
         self._dt_checked = False
+
+
+def _parallel(v: np.ndarray, t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    _rod.transport(np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(t1, dtype=float),
+                   np.ascontiguousarray(t2, dtype=float), out)
+    return out
 
 
 # positions in World._loop_args() of the scalar arguments (batched as 1-D arrays) and of

@@ -12,6 +12,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .rod import rod_forces, update_frames
+
 # bending table columns: EI (N m^2), rest Voronoi length (m), tan(phi0 / 2), and for a
 # clamped first edge (a = -1) the fixed edge vector e1 (x, y)
 B_EI, B_LBAR, B_T0, B_E1X, B_E1Y = range(5)
@@ -186,14 +188,21 @@ def user_to_internal(ids):
 def bonded_forces(x, v, f, inv_m, fixed, inv, bonded, scal):
     """All bonded forces, added to ``f``.
 
-    ``bonded = (bidx, bpar, tidx, tpar, pidx, pdepth, tnode, tanchor, ttension)``,
-    ``scal = (pressure Pa, background damping rate 1/s)``.
+    ``bonded = (bidx, bpar, tidx, tpar, pidx, pdepth, tnode, tanchor, ttension, redge,
+    rjoint, rstate, rjpar)`` (the last four: 3D rods, :mod:`kernels.rod`; their frames are
+    transported and their twist torques accumulated here, the twist angles advance in
+    :func:`kernels.rod.advance_twist`), ``scal = (pressure Pa, background damping rate
+    1/s)``.
     """
-    bidx, bpar, tidx, tpar, pidx, pdepth, tnode, tanchor, ttension = bonded
+    (bidx, bpar, tidx, tpar, pidx, pdepth, tnode, tanchor, ttension, redge, rjoint, rstate,
+     rjpar) = bonded
     if bidx.shape[0] > 0:
         bond_forces(x, v, f, inv, bidx, bpar)
     if tidx.shape[0] > 0:
         bend_forces_2d(x, f, inv, tidx, tpar)
+    if redge.shape[0] > 0:
+        update_frames(x, inv, redge, rstate)
+        rod_forces(x, f, inv, redge, rjoint, rstate, rjpar)
     if pidx.shape[0] > 0 and scal[0] != 0.0:
         pressure_forces_2d(x, f, inv, pidx, pdepth, scal[0])
     if tnode.shape[0] > 0:

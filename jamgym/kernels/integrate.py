@@ -22,6 +22,7 @@ from .neighbor import (
     wrap_periodic,
 )
 from .parallel import compute_forces_par, drift_par, kick_par, reverse_index
+from .rod import advance_twist
 
 EULER, VERLET = 0, 1
 OK, NONFINITE = 0, 2
@@ -248,8 +249,9 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
     ``bonded``/``bscal`` are the bonded tables (see :func:`bonded.bonded_forces`).
     """
     has_bonded = bscal[1] > 0.0
+    has_rod = bonded[9].shape[0] > 0
     has_bonded = has_bonded or bonded[0].shape[0] > 0 or bonded[2].shape[0] > 0 \
-        or bonded[4].shape[0] > 0 or bonded[6].shape[0] > 0
+        or bonded[4].shape[0] > 0 or bonded[6].shape[0] > 0 or has_rod
     half_skin2 = 0.25 * skin * skin
     nreb = 0
     bad = -1
@@ -301,6 +303,8 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
             bad = _kick(parallel, v, w, f, t, inv_m, inv_I, fixed, g, 0.5 * dt, dim2, vmax2)
             if bad >= 0:
                 return NONFINITE, step, bad, nreb, need_rebuild, start, nbr, hist, rhist
+            if has_rod:
+                advance_twist(bonded[11], dt, bscal[1])
         else:
             _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
                     period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows)
@@ -312,6 +316,8 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                 bad = bad2
             if bad >= 0:
                 return NONFINITE, step, bad, nreb, need_rebuild, start, nbr, hist, rhist
+            if has_rod:
+                advance_twist(bonded[11], dt, bscal[1])
             for k in range(wp.shape[0]):
                 for c in range(3):
                     wp[k, c] += dt * wv[k, c]
