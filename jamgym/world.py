@@ -566,7 +566,8 @@ class World:
         return len(self._tnode) - 1
 
     def add_rod(self, nodes, bending_stiffness: float, twist_stiffness: float = 0.0,
-                twist_inertia=0.0, clamp_direction=None, clamp_director=None) -> int:
+                twist_inertia=0.0, clamp_direction=None, clamp_director=None,
+                closed: bool = False, closure_twist: float = 0.0) -> int:
         """A 3D discrete elastic rod (Bergou et al. 2008) through ``nodes`` (dim=3).
 
         Isotropic bending ``EI |kb|^2 / (2 lbar)`` at every interior node and twist
@@ -585,6 +586,10 @@ class World:
                 held along this vector and the material frame at its base is
                 ``clamp_director`` (default: any unit vector normal to it). ``None``: a
                 free first end.
+            closed: a ring: an edge from the last node back to the first, and a joint at
+                every node (no clamp).
+            closure_twist: a ring's total twist, rad, spread evenly over its joints (the
+                ring's link: the closing joint carries it as an offset).
 
         The rod's bending and twist are not part of :attr:`critical_dt`: choose ``dt``
         below ``2 / omega`` of their stiffest mode. Returns the rod index.
@@ -594,7 +599,15 @@ class World:
         nd = np.asarray(nodes, dtype=np.int64).reshape(-1)
         if len(nd) < 2 or nd.min() < 0 or nd.max() >= self.n:
             raise ValueError(f"add_rod: need >= 2 nodes in [0, {self.n - 1}], got {len(nd)}")
+        closed = bool(closed)
+        if closed:
+            if len(nd) < 3:
+                raise ValueError(f"add_rod: a closed rod needs >= 3 nodes, got {len(nd)}")
+            if clamp_direction is not None:
+                raise ValueError("add_rod: a closed rod cannot be clamped")
+            nd = np.concatenate([nd, nd[:1]])
         ne = len(nd) - 1
+        closure_twist = check_real("closure_twist", closure_twist)
         ei = check_real("bending_stiffness", bending_stiffness, 0.0, None)
         gj = check_real("twist_stiffness", twist_stiffness, 0.0, None)
         inertia = self._per_item("twist_inertia", twist_inertia, ne)
@@ -641,7 +654,18 @@ class World:
             jp[[_rod.J_EI, _rod.J_GJ, _rod.J_LBAR]] = ei, gj, 0.5 * (ln[k - 1] + ln[k])
             jpar.append(jp)
             joints.append((e0 + k - 1, e0 + k))
+        if closed:  # the joint at the first node, from the last edge back to the first
+            jp = np.zeros(_rod.N_JPAR)
+            jp[[_rod.J_EI, _rod.J_GJ, _rod.J_LBAR]] = ei, gj, 0.5 * (ln[-1] + ln[0])
+            # the reference twist there: the holonomy of the transport around the ring
+            p = _parallel(u[-1], t[-1], t[0])
+            jp[_rod.J_MREF] = math.atan2(float(np.cross(p, u[0]) @ t[0]), float(p @ u[0]))
+            jp[_rod.J_OFF] = closure_twist - jp[_rod.J_MREF]
+            jpar.append(jp)
+            joints.append((e0 + ne - 1, e0))
         st = np.zeros((ne, _rod.N_STATE))
+        if closed:  # the closure twist spread evenly: every joint twisted by twist / ne
+            st[:, _rod.S_TH] = closure_twist * np.arange(ne) / ne
         st[:, _rod.S_I] = inertia
         st[:, _rod.S_U:_rod.S_U + 3] = u
         st[:, _rod.S_T:_rod.S_T + 3] = t

@@ -8,9 +8,10 @@ edges e1 -> e2 (at their shared node) stores
 
 - bending ``E_b = EI |kb|^2 / (2 lbar)``, ``kb = 2 e1 x e2 / (|e1||e2| + e1.e2)`` (the
   curvature binormal; ``|kb| = 2 tan(phi/2)``, as in the planar kernel), and
-- twist ``E_t = GJ m^2 / (2 lbar)``, ``m = theta2 - theta1 + m_ref`` with the reference
+- twist ``E_t = GJ m^2 / (2 lbar)``, ``m = theta2 - theta1 + m_ref (+ offset)`` with the
+  reference
   twist ``m_ref`` the signed angle, about t2, from the space-parallel transport of u1 onto
-  edge 2 to u2.
+  edge 2 to u2 (the offset closes a ring with a given total twist).
 
 A joint whose first edge is ``-1`` is a clamp: its first edge is the fixed vector, director
 and twist angle stored in the joint (the clamped base of a cantilever).
@@ -22,9 +23,10 @@ Tables (user particle indices; ``inv`` maps them to internal order)::
     rstate float (ne, 11): theta, omega (rad/s), torque (N m, accumulated), external
                            torque (N m), twist inertia (kg m^2; 0: theta fixed),
                            u (3), t (3)
-    rjpar  float (nj, 11): EI (N m^2), GJ (N m^2), lbar (m), clamp edge vector (3),
+    rjpar  float (nj, 12): EI (N m^2), GJ (N m^2), lbar (m), clamp edge vector (3),
                            clamp director (3), clamp theta, reference twist of the last
-                           evaluation (rad; kept continuous in time, past +-pi)
+                           evaluation (rad; kept continuous in time, past +-pi), twist
+                           offset (rad: the closing joint of a ring closed with a twist)
 """
 
 from __future__ import annotations
@@ -35,9 +37,9 @@ import numpy as np
 from numba import njit
 
 S_TH, S_OM, S_TAU, S_TEXT, S_I, S_U, S_T = 0, 1, 2, 3, 4, 5, 8
-J_EI, J_GJ, J_LBAR, J_E, J_U, J_TH, J_MREF = 0, 1, 2, 3, 6, 9, 10
+J_EI, J_GJ, J_LBAR, J_E, J_U, J_TH, J_MREF, J_OFF = 0, 1, 2, 3, 6, 9, 10, 11
 N_STATE = 11
-N_JPAR = 11
+N_JPAR = 12
 
 
 @njit(cache=True)
@@ -169,7 +171,7 @@ def rod_forces(x, f, inv, redge, rjoint, rstate, rjpar):
             # keep it continuous: the 2 pi branch nearest to its last value
             mref += 2.0 * math.pi * round((rjpar[j, J_MREF] - mref) / (2.0 * math.pi))
             rjpar[j, J_MREF] = mref
-            m = rstate[q2, S_TH] - th1 + mref
+            m = rstate[q2, S_TH] - th1 + mref + rjpar[j, J_OFF]
             gm = gj * m
             energy += 0.5 * gm * m
             rstate[q2, S_TAU] -= gm

@@ -332,6 +332,8 @@ def test_add_rod_errors_name_the_argument():
         w3.add_rod([0], 1.0)
     with pytest.raises(ValueError, match="bending_stiffness"):
         w3.add_rod([0, 1], -1.0)
+    with pytest.raises(ValueError, match="a closed rod needs >= 3 nodes"):
+        w3.add_rod([0, 1], 1.0, closed=True)
     with pytest.raises(ValueError, match="clamp_director must not be along"):
         w3.add_rod([0, 1], 1.0, clamp_direction=(1, 0, 0), clamp_director=(2, 0, 0))
 
@@ -370,3 +372,60 @@ def test_energy_is_conserved_in_undamped_bending_twisting_motion():
     es = np.array([e0] + es)
     assert np.max(np.abs(es - es.mean())) < 0.03 * es.mean()
     assert abs(np.mean(es[-10:]) - np.mean(es[:10])) < 0.01 * es.mean()
+
+
+def _twisted_ring(ratio: float, n: int = 80,
+                  duration: float = 40.0) -> tuple[float, float, float]:
+    """A naturally straight ring (R = 5 cm, the core's section) closed with total twist
+    ``ratio`` x Michell's critical twist, released from a small out-of-plane perturbation
+    (modes 2 and 3, 1e-3 R), damped; returns the out-of-plane amplitude (distance from the
+    best-fit plane, / R) at the start, its largest value sampled every second, and its
+    value after ``duration`` s. (Beyond the threshold the buckled ring grows until it passes
+    through itself, which nothing here prevents, unwinds and flattens again: the largest
+    value is the signature.)"""
+    R = 0.05
+    p = _props(n)
+    dx = 2 * math.pi * R / n
+    phi_c = 2 * math.pi * math.sqrt(3) * p["EI"] / p["GJ"]  # = 2 pi sqrt(3) (1 + nu)
+    w = World(dim=3, dt=1e-5, gravity=(0.0, 0.0, 0.0),
+              contact=ContactModel(stiffness=1.0, restitution=0.5, friction=0.0))
+    ph = 2 * math.pi * np.arange(n) / n
+    x = np.stack([R * np.cos(ph), R * np.sin(ph),
+                  1e-3 * R * (np.cos(2 * ph) + 0.5 * np.sin(3 * ph))], axis=1)
+    ids = w.add_particles(x, 0.3 * dx, density=1000.0)
+    m = RHO * p["A"] * dx
+    w.set_mass(ids, np.full(n, m))
+    k = p["EA"] / dx
+    w.add_bonds(np.stack([ids, np.roll(ids, -1)], axis=1), k, 0.2 * math.sqrt(0.5 * k * m))
+    w.add_rod(ids, p["EI"], p["GJ"], p["rhoJ"] * dx, closed=True, closure_twist=ratio * phi_c)
+    w.damping_rate = 2.0
+    w.dt = 0.3 * 2.0 / (2 * math.sqrt(E / RHO) / dx)
+
+    def amplitude() -> float:
+        xx = w.positions - w.positions.mean(axis=0)
+        normal = np.linalg.svd(xx, full_matrices=False)[2][-1]  # rigid tilts do not count
+        return float(np.abs(xx @ normal).max()) / R
+
+    a0 = amplitude()
+    peak = a0
+    for _ in range(int(duration)):
+        w.run(1.0)
+        peak = max(peak, amplitude())
+    return a0, peak, amplitude()
+
+
+@pytest.mark.slow
+def test_michell_instability_of_a_twisted_ring():
+    """Michell (1889): a twisted ring stays planar below the critical total twist
+    ``2 pi sqrt(3) E I / (G J) = 2 pi sqrt(3) (1 + nu)`` and buckles out of plane above it;
+    bracketed within 3 %, and within 1 % (the twist-bending coupling through the reference
+    twist)."""
+    a0, peak, end = _twisted_ring(0.97)
+    assert end < 1e-5 * a0 and peak == a0
+    a0, peak, end = _twisted_ring(1.03)
+    assert peak > 100 * a0
+    # and within 1 % with 80 nodes: slow decay at 0.99, slow growth at 1.01
+    a0, peak, end = _twisted_ring(0.99)
+    assert end < 0.01 * a0
+    a0, peak, end = _twisted_ring(1.01)
+    assert end > 1.2 * a0
