@@ -31,6 +31,7 @@ from .kernels import packing as _pk
 __all__ = [
     "Bidisperse",
     "Box",
+    "CylindricalShell",
     "FireSettings",
     "JammingResult",
     "PackingError",
@@ -260,6 +261,66 @@ class Box(Region):
             wp[6 + a] = 0.0 if self.periodic[a] else 1.0
         code = _pk.WALLS_NONE if all(self.periodic) else _pk.WALLS_BOX
         return code, wp
+
+
+@dataclass(frozen=True)
+class CylindricalShell(Region):
+    """The annular volume around the x axis between ``inner_radius`` and ``outer_radius``,
+    from ``x = x0`` to ``x = x0 + length``, closed by end planes (3D): the bead sleeve
+    between a segment's core and its membrane. Lengths in m (or any unit)."""
+
+    length: float
+    inner_radius: float
+    outer_radius: float
+    x0: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_real("CylindricalShell.length", self.length, 0.0, None, lo_open=True)
+        check_real("CylindricalShell.inner_radius", self.inner_radius, 0.0, None)
+        check_real("CylindricalShell.outer_radius", self.outer_radius, self.inner_radius,
+                   None, lo_open=True)
+        check_real("CylindricalShell.x0", self.x0)
+
+    @property
+    def dim(self) -> int:
+        return 3
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        r = self.outer_radius
+        return np.array([self.x0, -r, -r]), np.array([self.x0 + self.length, r, r])
+
+    @property
+    def periodic(self) -> tuple[bool, ...]:
+        return (False, False, False)
+
+    @property
+    def volume(self) -> float:
+        return math.pi * (self.outer_radius**2 - self.inner_radius**2) * self.length
+
+    def signed_distance(self, points) -> np.ndarray:
+        x = as_points("points", points, 3)
+        rho = np.hypot(x[:, 1], x[:, 2])
+        return np.max(np.stack([self.x0 - x[:, 0], x[:, 0] - self.x0 - self.length,
+                                self.inner_radius - rho, rho - self.outer_radius]), axis=0)
+
+    def sample(self, rng: np.random.Generator, radii: np.ndarray) -> np.ndarray:
+        r = np.asarray(radii, dtype=np.float64)
+        lo_r, hi_r = self.inner_radius + r, self.outer_radius - r
+        room = self.length - 2.0 * r
+        if (hi_r < lo_r).any() or (room < 0).any():
+            raise ValueError(f"CylindricalShell ({self.outer_radius - self.inner_radius:g} "
+                             f"thick, {self.length:g} long) is thinner than a particle "
+                             f"diameter {2 * r.max():g}")
+        rho = np.sqrt(rng.uniform(lo_r**2, hi_r**2))  # uniform in the annulus' area
+        ang = rng.uniform(0.0, 2.0 * math.pi, r.shape[0])
+        xs = self.x0 + r + room * rng.random(r.shape[0])
+        return np.stack([xs, rho * np.cos(ang), rho * np.sin(ang)], axis=1)
+
+    def wall_code(self) -> tuple[int, np.ndarray]:
+        wp = np.zeros(9)
+        wp[:4] = self.x0, self.x0 + self.length, self.inner_radius, self.outer_radius
+        return _pk.WALLS_SHELL, wp
 
 
 # ---------------------------------------------------------------------------- internals

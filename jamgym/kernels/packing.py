@@ -20,7 +20,7 @@ from .contact import pair_geometry
 from .neighbor import _axis_cells, wrap_periodic
 
 # Region wall codes understood by wall_forces.
-WALLS_NONE, WALLS_BOX = 0, 1
+WALLS_NONE, WALLS_BOX, WALLS_SHELL = 0, 1, 2
 # fire_minimize stop reasons.
 STOP_ZERO_ENERGY, STOP_OVERLAP, STOP_FORCE, STOP_MAX_ITER = 0, 1, 2, 3
 
@@ -178,12 +178,48 @@ def wall_forces(x, rad, code, wp, f):
     """Region wall forces (added to ``f``); returns (energy, max wall overlap / r_i).
 
     ``code`` WALLS_NONE: no walls. WALLS_BOX: plane walls at ``wp[0:3]`` (lo) and
-    ``wp[3:6]`` (hi) on the axes with ``wp[6 + a] > 0``. A particle of radius r at distance
-    h < r from a wall has ``V = 1/2 ((r - h) / 2r)^2`` (the contact law with its mirror image
-    of equal size, per wall).
+    ``wp[3:6]`` (hi) on the axes with ``wp[6 + a] > 0``. WALLS_SHELL: the cylindrical shell
+    around the x axis between radii ``wp[2]`` and ``wp[3]``, closed by end planes at
+    ``x = wp[0]`` and ``x = wp[1]``. A particle of radius r at distance h < r from a wall
+    has ``V = 1/2 ((r - h) / 2r)^2`` (the contact law with its mirror image of equal size,
+    per wall).
     """
     e = 0.0
     omax = 0.0
+    if code == WALLS_SHELL:
+        for i in range(x.shape[0]):
+            r = rad[i]
+            inv = 1.0 / (2.0 * r)
+            rho = math.sqrt(x[i, 1] * x[i, 1] + x[i, 2] * x[i, 2])
+            ey = x[i, 1] / rho if rho > 0.0 else 1.0
+            ez = x[i, 2] / rho if rho > 0.0 else 0.0
+            # (overlap, direction of the push): two end planes, inner and outer cylinder
+            for w in range(4):
+                if w == 0:
+                    d = r - (x[i, 0] - wp[0])
+                elif w == 1:
+                    d = r - (wp[1] - x[i, 0])
+                elif w == 2:
+                    d = r - (rho - wp[2])
+                else:
+                    d = r - (wp[3] - rho)
+                if d <= 0.0:
+                    continue
+                ov = d * inv
+                e += 0.5 * ov * ov
+                g = ov * inv
+                if w == 0:
+                    f[i, 0] += g
+                elif w == 1:
+                    f[i, 0] -= g
+                elif w == 2:
+                    f[i, 1] += g * ey
+                    f[i, 2] += g * ez
+                else:
+                    f[i, 1] -= g * ey
+                    f[i, 2] -= g * ez
+                if d / r > omax:
+                    omax = d / r
     if code == WALLS_BOX:
         for i in range(x.shape[0]):
             r = rad[i]
@@ -340,6 +376,14 @@ def contacts(x, rad, lo, hi, period, code, wp):
             virial += ov[k] / s * r
             k += 1
     nwall = np.zeros(n, dtype=np.int64)
+    if code == WALLS_SHELL:
+        for i in range(n):
+            rho = math.sqrt(x[i, 1] * x[i, 1] + x[i, 2] * x[i, 2])
+            for d in (rad[i] - (x[i, 0] - wp[0]), rad[i] - (wp[1] - x[i, 0]),
+                      rad[i] - (rho - wp[2]), rad[i] - (wp[3] - rho)):
+                if d > 0.0:
+                    nwall[i] += 1
+                    omax = max(omax, d / rad[i])
     if code == WALLS_BOX:
         for i in range(n):
             for a in range(3):

@@ -321,3 +321,51 @@ def test_jamming_point_3d_monodisperse():
         assert abs(r.z - 6.0) < 0.2  # isostatic 2d = 6, rattlers removed
         assert np.all(r.radii == 0.5)
         assert _force_balance(r) < 1e-4
+
+
+# ---------------------------------------------------------------------- 3D sleeve region
+def test_cylindrical_shell_geometry():
+    from jamgym.packing import CylindricalShell
+
+    reg = CylindricalShell(0.15, 5e-3, 13e-3, x0=0.01)
+    assert reg.volume == pytest.approx(math.pi * (13e-3**2 - 5e-3**2) * 0.15)
+    pts = [[0.05, 9e-3, 0.0],      # mid-shell: 4 mm from both cylinders
+           [0.05, 0.0, 4e-3],      # inside the core: 1 mm outside the region
+           [0.05, 0.0, -14e-3],    # outside the membrane: 1 mm
+           [0.005, 9e-3, 0.0],     # before the base plane: 5 mm
+           [0.158, 0.0, 9e-3]]     # 2 mm from the tip plane, inside
+    np.testing.assert_allclose(reg.signed_distance(pts),
+                               [-4e-3, 1e-3, 1e-3, 5e-3, -2e-3], atol=1e-15)
+    with pytest.raises(ValueError, match="outer_radius"):
+        CylindricalShell(0.1, 5e-3, 4e-3)
+    with pytest.raises(ValueError, match="thinner than a particle diameter"):
+        CylindricalShell(0.1, 5e-3, 7e-3).sample(np.random.default_rng(0), np.full(3, 1.5e-3))
+
+
+def test_random_packing_fills_the_3d_sleeve_without_overlaps():
+    """Spheres (2 mm +-10 %) in the default segment's sleeve (core 5 mm, 8 mm thick,
+    15 cm) at 0.50: the fraction is exact and, checked independently of the packer, no two
+    spheres overlap and every sphere lies inside the shell."""
+    from jamgym.packing import CylindricalShell
+
+    reg = CylindricalShell(0.15, 5e-3, 13e-3)
+
+    def radii(rng, k):
+        return 2e-3 * (1.0 + 0.2 * (rng.random(k) - 0.5))
+
+    res = random_packing(reg, fraction=0.5, radii=radii, seed=3)
+    x, r = res.positions, res.radii
+    vol = (4.0 / 3.0 * math.pi * r**3).sum()
+    assert vol / reg.volume == pytest.approx(0.5, abs=0.5 * (4 / 3 * math.pi * 2e-3**3)
+                                             / reg.volume)
+    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    gap = d - (r[:, None] + r[None, :])
+    np.fill_diagonal(gap, np.inf)
+    assert gap.min() > 0.0
+    rho = np.hypot(x[:, 1], x[:, 2])
+    assert (rho - r >= 5e-3).all() and (rho + r <= 13e-3).all()
+    assert (x[:, 0] - r >= 0.0).all() and (x[:, 0] + r <= 0.15).all()
+    # the beads fill the whole sleeve: every quarter of its length and every quadrant
+    assert np.histogram(x[:, 0], bins=4, range=(0, 0.15))[0].min() > 0.2 * len(x) / 4
+    ang = np.arctan2(x[:, 2], x[:, 1])
+    assert np.histogram(ang, bins=4, range=(-math.pi, math.pi))[0].min() > 0.2 * len(x) / 4
