@@ -396,7 +396,10 @@ class SerialBackend:
 
 
 def _worker_died(err: BaseException) -> dict:
-    return {"status": "failed", "error": f"worker process died: {type(err).__name__}: {err}",
+    hint = (" (if every task fails so: a script that runs a local sweep needs the "
+            "'if __name__ == \"__main__\":' guard)")
+    return {"status": "failed",
+            "error": f"worker process died: {type(err).__name__}: {err}{hint}",
             "traceback": "", "transient": True, "wall_time": math.nan,
             "host": socket.gethostname(), "pid": -1}
 
@@ -406,7 +409,9 @@ class LocalBackend:
 
     Each worker is its own single-process executor, so a worker that dies (a crash, the
     out-of-memory killer) fails only the task it was running; it is replaced and the
-    sweep goes on.
+    sweep goes on. The workers are spawned (no fork: Numba's and Ray's threads do not
+    survive one), so a script that runs a sweep needs the ``if __name__ == "__main__":``
+    guard.
     """
 
     name = "local"
