@@ -48,7 +48,10 @@ def format_summary(rows: list[dict], params: list[str], quantity: str) -> str:
             fails[key].append(r)
     head = [*params, f"{quantity} mean", "sd", "seeds", "converged"]
     lines = ["  ".join(f"{h:>14}" for h in head)]
-    for key in sorted(set(groups) | set(fails), key=lambda k: tuple(map(str, k))):
+    def order(key):  # numbers in numeric order, anything else after them by text
+        return tuple((0, v, "") if isinstance(v, (int, float)) else (1, 0, str(v)) for v in key)
+
+    for key in sorted(set(groups) | set(fails), key=order):
         ok = groups.get(key, [])
         vals = [r[quantity] for r in ok]
         mean = sum(vals) / len(vals) if vals else math.nan
