@@ -245,14 +245,15 @@ def translational_kinetic_energy(seg: Segment) -> float:
     return float(0.5 * (w.masses[free] * (v * v).sum(axis=1)).sum())
 
 
-def unbalanced_force(seg: Segment) -> float:
+def unbalanced_force(seg: Segment, contacts=None) -> float:
     """Unbalanced-force ratio: ``sum_i |F_i| / (sum_i |F_ext,i| + sum_c |F_c|)`` over the
     free particles ``i`` (net force including weights, loads and damping) and the contacts
-    ``c`` (normal and tangential force). 0 at static equilibrium; 0 if nothing is loaded."""
+    ``c`` (normal and tangential force). 0 at static equilibrium; 0 if nothing is loaded.
+    ``contacts``: the world's :meth:`World.contacts` if already at hand."""
     w = seg.world
     free = ~w.fixed
     net = float(np.linalg.norm(w.forces[free], axis=1).sum())
-    c = w.contacts()
+    c = w.contacts() if contacts is None else contacts
     fc = float(np.hypot(c.normal_forces, np.linalg.norm(c.tangential_forces, axis=1)).sum())
     fe = float(np.linalg.norm(seg.external_forces()[free], axis=1).sum())
     scale = fc + fe
@@ -261,11 +262,13 @@ def unbalanced_force(seg: Segment) -> float:
     return net / scale
 
 
-def elastic_energy(seg: Segment) -> float:
-    """Elastic energy in contacts, bonds and bending, J (the segment has no walls)."""
+def elastic_energy(seg: Segment, contacts=None) -> float:
+    """Elastic energy in contacts, bonds and bending, J (the segment has no walls).
+    ``contacts``: the world's :meth:`World.contacts` if already at hand."""
     w = seg.world
     be = w.bonded_energy()
-    return float(w.contacts().energies.sum() + be["bond"] + be["bending"])
+    c = w.contacts() if contacts is None else contacts
+    return float(c.energies.sum() + be["bond"] + be["bending"])
 
 
 # ---------------------------------------------------------------------- protocol
@@ -365,10 +368,11 @@ def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
         velocity = (mean - before) / (lag * h)
         drift = float(abs(velocity) * t_ref)
         tol = abs_tol if ref is None else max(rel_tol * abs(mean - ref), abs_tol)
-        el = elastic_energy(seg)
+        con = seg.world.contacts()  # one contact report serves both criteria
+        el = elastic_energy(seg, con)
         ke = translational_kinetic_energy(seg)
         ke_ratio = ke / el if el > 0 else (0.0 if ke == 0 else math.inf)
-        unb = unbalanced_force(seg)
+        unb = unbalanced_force(seg, con)
         meets = drift <= tol and ke_ratio <= ke_tol and unb <= force_tol
         if history is not None:
             history.append((float(t[k - 1]), mean, drift, tol, float(ke_ratio), unb))
