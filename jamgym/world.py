@@ -165,6 +165,7 @@ class World:
         self._rstate = np.zeros((0, _rod.N_STATE))
         self._rjpar = np.zeros((0, _rod.N_JPAR))
         self._rods: list[tuple[int, int]] = []  # first edge, edge count
+        self._ptri = np.zeros((0, 3), dtype=np.int64)  # 3D pressure surfaces
         self._need_rebuild = True
         self._have_forces = False
         self._inv_cache: np.ndarray | None = None
@@ -534,9 +535,31 @@ class World:
         self._have_forces = False
         return np.arange(e0, e0 + len(edges))
 
+    def add_pressure_surface(self, triangles) -> np.ndarray:
+        """Triangles (a, b, c) of a surface of particles (dim=3) loaded by :attr:`pressure`.
+
+        Each triangle carries ``-p A n`` (its area-weighted normal, ``(b - a) x (c - a) / 2``:
+        orient them outward), a third on each vertex. On a closed surface this is the
+        pressure of ``p V``, ``V`` the enclosed volume (``bonded_energy()
+        ["pressure_volume"]``). Returns the triangle indices.
+        """
+        if self._dim != 3:
+            raise ValueError("add_pressure_surface is 3D (dim=3); use add_pressure_loop in 2D")
+        t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+        if len(t) == 0 or t.min() < 0 or t.max() >= self.n:
+            raise ValueError(f"add_pressure_surface: need >= 1 triangle with indices in "
+                             f"[0, {self.n - 1}]")
+        if ((t[:, 0] == t[:, 1]) | (t[:, 1] == t[:, 2]) | (t[:, 0] == t[:, 2])).any():
+            raise ValueError("add_pressure_surface: a triangle repeats a vertex")
+        q0 = len(self._ptri)
+        self._ptri = np.concatenate([self._ptri, t])
+        self._have_forces = False
+        return np.arange(q0, q0 + len(t))
+
     @property
     def pressure(self) -> float:
-        """Pressure difference on the pressure loops, Pa (positive squeezes)."""
+        """Pressure difference on the pressure loops (2D) and surfaces (3D), Pa (positive
+        squeezes)."""
         return float(self._bscal[0])
 
     @pressure.setter
@@ -742,6 +765,11 @@ class World:
             else 0.0
         a, b = x[self._pidx[:, 0]], x[self._pidx[:, 1]]
         vol = float((0.5 * (a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]) * self._pdepth).sum())
+        if len(self._ptri):
+            from .kernels.bonded import surface_volume
+
+            vol += float(surface_volume(np.ascontiguousarray(x, dtype=float), ident,
+                                        self._ptri))
         e_rod = 0.0
         if len(self._redge):
             st = self._rstate.copy()
@@ -916,7 +944,7 @@ class World:
             self.parallel if parallel is None else parallel,
             (self._bidx, self._bpar, self._tidx, self._tpar, self._pidx, self._pdepth,
              self._tnode, self._tanchor, self._ttension, self._redge, self._rjoint,
-             self._rstate, self._rjpar), self._bscal,
+             self._rstate, self._rjpar, self._ptri), self._bscal,
             np.inf if self._max_speed is None else self._max_speed**2)
 
     def _loop_done(self, status, done, bad, nreb, need, start, nbr, hist, rhist,
@@ -1034,7 +1062,7 @@ class World:
               "_fixed", "_ids", "_wp", "_wn", "_wv", "_whist", "_wrhist", "_start",
               "_nbr", "_hist", "_rhist", "_excl", "_mass_by_id", "_rho_by_id", "_bidx", "_bpar",
               "_tidx", "_tpar", "_pidx", "_pdepth", "_tnode", "_tanchor", "_ttension", "_bscal",
-              "_redge", "_rjoint", "_rstate", "_rjpar")
+              "_redge", "_rjoint", "_rstate", "_rjpar", "_ptri")
 
     def get_state(self) -> dict:
         """A deep copy of the full dynamic state (restoring it replays bit for bit)."""

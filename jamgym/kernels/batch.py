@@ -18,7 +18,7 @@ from .integrate import OK, run_loop
 def run_batch(chunks, pressure, integ, dim2, dt, g, x, v, w, f, t, fext, xref, rad, inv_m,
               inv_I, fixed, ids, whist, wrhist, start, nbr, hist, rhist, skin, period, box_lo,
               sort, excl, max_cells, wp, wn, wv, whist3, wrhist3, cp, wcp, need, have, b0, b1,
-              b2, b3, b4, b5, b6, b7, b8, b9, b10, b11, b12, bscal, vmax2, out):
+              b2, b3, b4, b5, b6, b7, b8, b9, b10, b11, b12, b13, bscal, vmax2, out):
     """Advance world ``e`` by ``chunks[0] + chunks[1] + ...`` steps, for every ``e``.
 
     ``pressure`` is (n_worlds, n_chunks) or (n_worlds, 0): the bonded pressure
@@ -43,7 +43,7 @@ def run_batch(chunks, pressure, integ, dim2, dt, g, x, v, w, f, t, fext, xref, r
         nreb = 0
         failed = n_chunk
         bonded = (b0[e], b1[e], b2[e], b3[e], b4[e], b5[e], b6[e], b7[e], b8[e], b9[e], b10[e],
-                  b11[e], b12[e])
+                  b11[e], b12[e], b13[e])
         for c in range(n_chunk):
             if pressure.shape[1] > 0:
                 bscal[e][0] = pressure[e, c]

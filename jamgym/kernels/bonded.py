@@ -146,6 +146,54 @@ def pressure_forces_2d(x, f, inv, pidx, pdepth, pressure):
 
 
 @njit(cache=True)
+def pressure_forces_3d(x, f, inv, ptri, pressure):
+    """External pressure on oriented triangles (a, b, c) of a surface (dim=3).
+
+    Each triangle gets ``-p A n`` (``A n = (b - a) x (c - a) / 2``, its area-weighted
+    outward normal), a third on each vertex: positive ``pressure`` squeezes. On a closed
+    surface this is ``-p dV/dx`` of the enclosed volume (:func:`surface_volume`).
+    """
+    s = pressure / 6.0
+    for q in range(ptri.shape[0]):
+        a = inv[ptri[q, 0]]
+        b = inv[ptri[q, 1]]
+        c = inv[ptri[q, 2]]
+        ux = x[b, 0] - x[a, 0]
+        uy = x[b, 1] - x[a, 1]
+        uz = x[b, 2] - x[a, 2]
+        vx = x[c, 0] - x[a, 0]
+        vy = x[c, 1] - x[a, 1]
+        vz = x[c, 2] - x[a, 2]
+        fx = -s * (uy * vz - uz * vy)
+        fy = -s * (uz * vx - ux * vz)
+        fz = -s * (ux * vy - uy * vx)
+        f[a, 0] += fx
+        f[a, 1] += fy
+        f[a, 2] += fz
+        f[b, 0] += fx
+        f[b, 1] += fy
+        f[b, 2] += fz
+        f[c, 0] += fx
+        f[c, 1] += fy
+        f[c, 2] += fz
+
+
+@njit(cache=True)
+def surface_volume(x, inv, ptri):
+    """``sum x_a . (x_b x x_c) / 6`` over the triangles: the volume a closed, outward
+    oriented surface encloses (m^3)."""
+    v = 0.0
+    for q in range(ptri.shape[0]):
+        a = inv[ptri[q, 0]]
+        b = inv[ptri[q, 1]]
+        c = inv[ptri[q, 2]]
+        v += (x[a, 0] * (x[b, 1] * x[c, 2] - x[b, 2] * x[c, 1])
+              + x[a, 1] * (x[b, 2] * x[c, 0] - x[b, 0] * x[c, 2])
+              + x[a, 2] * (x[b, 0] * x[c, 1] - x[b, 1] * x[c, 0]))
+    return v / 6.0
+
+
+@njit(cache=True)
 def tendon_forces(x, f, inv, tnode, tanchor, ttension):
     """Each tendon pulls its node toward its fixed anchor with its tension (N)."""
     for q in range(tnode.shape[0]):
@@ -189,13 +237,13 @@ def bonded_forces(x, v, f, inv_m, fixed, inv, bonded, scal):
     """All bonded forces, added to ``f``.
 
     ``bonded = (bidx, bpar, tidx, tpar, pidx, pdepth, tnode, tanchor, ttension, redge,
-    rjoint, rstate, rjpar)`` (the last four: 3D rods, :mod:`kernels.rod`; their frames are
-    transported and their twist torques accumulated here, the twist angles advance in
-    :func:`kernels.rod.advance_twist`), ``scal = (pressure Pa, background damping rate
-    1/s)``.
+    rjoint, rstate, rjpar, ptri)`` (redge..rjpar: 3D rods, :mod:`kernels.rod`; their frames
+    are transported and their twist torques accumulated here, the twist angles advance in
+    :func:`kernels.rod.advance_twist`; ptri: 3D pressure surfaces), ``scal = (pressure Pa,
+    background damping rate 1/s)``.
     """
     (bidx, bpar, tidx, tpar, pidx, pdepth, tnode, tanchor, ttension, redge, rjoint, rstate,
-     rjpar) = bonded
+     rjpar, ptri) = bonded
     if bidx.shape[0] > 0:
         bond_forces(x, v, f, inv, bidx, bpar)
     if tidx.shape[0] > 0:
@@ -205,6 +253,8 @@ def bonded_forces(x, v, f, inv_m, fixed, inv, bonded, scal):
         rod_forces(x, f, inv, redge, rjoint, rstate, rjpar)
     if pidx.shape[0] > 0 and scal[0] != 0.0:
         pressure_forces_2d(x, f, inv, pidx, pdepth, scal[0])
+    if ptri.shape[0] > 0 and scal[0] != 0.0:
+        pressure_forces_3d(x, f, inv, ptri, scal[0])
     if tnode.shape[0] > 0:
         tendon_forces(x, f, inv, tnode, tanchor, ttension)
     if scal[1] > 0.0:

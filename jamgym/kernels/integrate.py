@@ -251,7 +251,8 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
     has_bonded = bscal[1] > 0.0
     has_rod = bonded[9].shape[0] > 0
     has_bonded = has_bonded or bonded[0].shape[0] > 0 or bonded[2].shape[0] > 0 \
-        or bonded[4].shape[0] > 0 or bonded[6].shape[0] > 0 or has_rod
+        or bonded[4].shape[0] > 0 or bonded[6].shape[0] > 0 or has_rod \
+        or bonded[13].shape[0] > 0
     half_skin2 = 0.25 * skin * skin
     nreb = 0
     bad = -1
