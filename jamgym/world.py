@@ -648,8 +648,7 @@ class World:
             cd = as_vector("clamp_direction", clamp_direction, 3)
             cd = cd / np.linalg.norm(cd)
             if clamp_director is None:
-                trial = np.eye(3)[int(np.argmin(np.abs(cd)))]
-                cu = np.cross(cd, trial)
+                cu = _normal_to(cd)
             else:
                 cu = as_vector("clamp_director", clamp_director, 3)
                 cu = cu - (cu @ cd) * cd
@@ -664,8 +663,7 @@ class World:
             joints.append((-1, e0))
             prev_u, prev_t = cu, cd
         else:
-            trial = np.eye(3)[int(np.argmin(np.abs(t[0])))]
-            prev_u = np.cross(t[0], trial)
+            prev_u = _normal_to(t[0])
             prev_u /= np.linalg.norm(prev_u)
             prev_t = t[0]
         for k in range(ne):  # untwisted: each director is its predecessor transported
@@ -681,8 +679,7 @@ class World:
             jp = np.zeros(_rod.N_JPAR)
             jp[[_rod.J_EI, _rod.J_GJ, _rod.J_LBAR]] = ei, gj, 0.5 * (ln[-1] + ln[0])
             # the reference twist there: the holonomy of the transport around the ring
-            p = _parallel(u[-1], t[-1], t[0])
-            jp[_rod.J_MREF] = math.atan2(float(np.cross(p, u[0]) @ t[0]), float(p @ u[0]))
+            jp[_rod.J_MREF] = _rod._ref_twist(u[-1], t[-1], u[0], t[0], np.empty(3))
             jp[_rod.J_OFF] = closure_twist - jp[_rod.J_MREF]
             jpar.append(jp)
             joints.append((e0 + ne - 1, e0))
@@ -765,16 +762,14 @@ class World:
             else 0.0
         a, b = x[self._pidx[:, 0]], x[self._pidx[:, 1]]
         vol = float((0.5 * (a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]) * self._pdepth).sum())
+        xi = np.ascontiguousarray(x, dtype=float)  # 3D tables exist only in 3D worlds
         if len(self._ptri):
             from .kernels.bonded import surface_volume
 
-            vol += float(surface_volume(np.ascontiguousarray(x, dtype=float), ident,
-                                        self._ptri))
+            vol += float(surface_volume(xi, ident, self._ptri))
         e_rod = 0.0
         if len(self._redge):
             st = self._rstate.copy()
-            xi = np.zeros((self.n, 3))
-            xi[:, : self._dim] = x
             _rod.update_frames(xi, ident, self._redge, st)
             e_rod = float(_rod.rod_forces(xi, np.zeros_like(xi), ident, self._redge,
                                           self._rjoint, st, self._rjpar.copy()))
@@ -1083,6 +1078,11 @@ class World:
         self.contact = state["contact"]
         self._inv_cache = None
         self._dt_checked = False
+
+
+def _normal_to(v: np.ndarray) -> np.ndarray:
+    """A vector normal to ``v`` (not normalised): v x the axis least aligned with it."""
+    return np.cross(v, np.eye(3)[int(np.argmin(np.abs(v)))])
 
 
 def _parallel(v: np.ndarray, t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
