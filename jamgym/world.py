@@ -588,12 +588,13 @@ class World:
         self._ttension = np.concatenate([self._ttension, [0.0]])
         return len(self._tnode) - 1
 
-    def add_rod(self, nodes, bending_stiffness: float, twist_stiffness: float = 0.0,
+    def add_rod(self, nodes, bending_stiffness, twist_stiffness: float = 0.0,
                 twist_inertia=0.0, clamp_direction=None, clamp_director=None,
                 closed: bool = False, closure_twist: float = 0.0) -> int:
         """A 3D discrete elastic rod (Bergou et al. 2008) through ``nodes`` (dim=3).
 
-        Isotropic bending ``EI |kb|^2 / (2 lbar)`` at every interior node and twist
+        Bending ``EI |kb|^2 / (2 lbar)`` at every interior node (or, anisotropic, with two
+        principal stiffnesses on the material frame) and twist
         ``GJ m^2 / (2 lbar)`` between consecutive edges, each edge carrying a twist angle
         (a degree of freedom with rotational inertia ``twist_inertia``) on a reference
         frame that is parallel-transported as the edge turns (:mod:`kernels.rod`). The
@@ -601,7 +602,14 @@ class World:
 
         Args:
             nodes: user indices along the rod (>= 2).
-            bending_stiffness: EI, N m^2.
+            bending_stiffness: EI, N m^2, or a pair (EI1, EI2) of principal stiffnesses:
+                EI1 resists deflection along the first material director ``m1`` (bending
+                in the plane of the tangent and m1, rotation about ``m2 = t x m1``), EI2
+                along m2; the energy ``(EI1 kappa_1^2 + EI2 kappa_2^2) / (2 lbar)`` with
+                the material curvature ``(kb . m2, -kb . m1)`` averaged over the joint's
+                two edges (:mod:`kernels.rod`). It couples bending to the twist angles:
+                give the edges ``twist_inertia`` to let the section turn. At a clamp m1 is
+                ``clamp_director``; :meth:`rod_frames` reports m1 of every edge.
             twist_stiffness: GJ, N m^2 (0: no twist energy).
             twist_inertia: rotational inertia of each edge about its tangent, kg m^2
                 (``rho J l``; scalar or one per edge; 0 holds that edge's twist fixed).
@@ -631,7 +639,7 @@ class World:
             nd = np.concatenate([nd, nd[:1]])
         ne = len(nd) - 1
         closure_twist = check_real("closure_twist", closure_twist)
-        ei = check_real("bending_stiffness", bending_stiffness, 0.0, None)
+        ei, ei2 = self._bending_pair(bending_stiffness)
         gj = check_real("twist_stiffness", twist_stiffness, 0.0, None)
         inertia = self._per_item("twist_inertia", twist_inertia, ne)
         x = self._user(self._x)
@@ -656,7 +664,7 @@ class World:
                 raise ValueError("add_rod: clamp_director must not be along clamp_direction")
             cu = cu / np.linalg.norm(cu)
             jp = np.zeros(_rod.N_JPAR)
-            jp[[_rod.J_EI, _rod.J_GJ, _rod.J_LBAR]] = ei, gj, 0.5 * ln[0]
+            jp[[_rod.J_EI, _rod.J_EI2, _rod.J_GJ, _rod.J_LBAR]] = ei, ei2, gj, 0.5 * ln[0]
             jp[_rod.J_E:_rod.J_E + 3] = cd * ln[0]
             jp[_rod.J_U:_rod.J_U + 3] = cu
             jpar.append(jp)
@@ -672,12 +680,14 @@ class World:
             prev_u, prev_t = u[k], t[k]
         for k in range(1, ne):
             jp = np.zeros(_rod.N_JPAR)
-            jp[[_rod.J_EI, _rod.J_GJ, _rod.J_LBAR]] = ei, gj, 0.5 * (ln[k - 1] + ln[k])
+            jp[[_rod.J_EI, _rod.J_EI2, _rod.J_GJ, _rod.J_LBAR]] = (ei, ei2, gj,
+                                                                   0.5 * (ln[k - 1] + ln[k]))
             jpar.append(jp)
             joints.append((e0 + k - 1, e0 + k))
         if closed:  # the joint at the first node, from the last edge back to the first
             jp = np.zeros(_rod.N_JPAR)
-            jp[[_rod.J_EI, _rod.J_GJ, _rod.J_LBAR]] = ei, gj, 0.5 * (ln[-1] + ln[0])
+            jp[[_rod.J_EI, _rod.J_EI2, _rod.J_GJ, _rod.J_LBAR]] = (ei, ei2, gj,
+                                                                   0.5 * (ln[-1] + ln[0]))
             # the reference twist there: the holonomy of the transport around the ring
             jp[_rod.J_MREF] = _rod._ref_twist(u[-1], t[-1], u[0], t[0], np.empty(3))
             jp[_rod.J_OFF] = closure_twist - jp[_rod.J_MREF]
@@ -697,6 +707,19 @@ class World:
         self._rods.append((e0, ne))
         self._have_forces = False
         return len(self._rods) - 1
+
+    @staticmethod
+    def _bending_pair(value) -> tuple[float, float]:
+        """(EI1, EI2) from ``bending_stiffness``: a scalar EI (both) or a pair."""
+        a = np.asarray(value, dtype=object)
+        if a.ndim == 0:
+            ei = check_real("bending_stiffness", value, 0.0, None)
+            return ei, ei
+        if a.shape != (2,):
+            raise ValueError("bending_stiffness must be EI or a pair (EI1, EI2), each in "
+                             f"[0, inf), got {value!r}")
+        return (check_real("bending_stiffness[0]", a[0], 0.0, None),
+                check_real("bending_stiffness[1]", a[1], 0.0, None))
 
     def _rod_edges(self, rod: int) -> slice:
         rod = check_int("rod", rod, 0, len(self._rods) - 1)
@@ -745,6 +768,40 @@ class World:
         free = self._fixed[k] == 0
         self._inv_m[k] = np.where(free, 1.0 / m, 0.0)
         self._inv_I[k] = np.where(free, self._inv_I[k] * old / m, 0.0)
+        self._dt_checked = False
+
+    def set_radii(self, idx, radii, keep_mass: bool = False) -> None:
+        """Set the radii (m) of particles ``idx`` (user indices), e.g. to grow a packing.
+
+        By default the density stays: masses scale as ``r^3`` (``r^2`` for discs with a
+        thickness); ``keep_mass=True`` keeps the masses (the density changes instead). The
+        moments of inertia follow (``2/5 m r^2``, discs ``m r^2 / 2``). Contact histories
+        are kept; the neighbour list is rebuilt and ``dt`` rechecked at the next step.
+        """
+        k = self._index(idx)
+        r = np.asarray(radii, dtype=np.float64)
+        r = np.broadcast_to(r, (len(k),)).copy() if r.ndim == 0 else r.reshape(-1)
+        if r.shape != (len(k),):
+            raise ValueError(f"radii must be a scalar or have {len(k)} values, got {r.shape}")
+        bad = ~(np.isfinite(r) & (r > 0))
+        if bad.any():
+            q = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"radii[{q}]={float(r[q])!r} is outside the valid range (0, inf)")
+        ids = self._ids[k]
+        power = 2.0 if self._thickness is not None else 3.0
+        scale = (r / self._rad[k]) ** power
+        if keep_mass:
+            self._rho_by_id[ids] /= scale
+        else:
+            self._mass_by_id[ids] *= scale
+        m = self._mass_by_id[ids]
+        inertia = (0.5 if self._thickness is not None else 0.4) * m * r**2
+        free = self._fixed[k] == 0
+        self._rad[k] = r
+        self._inv_m[k] = np.where(free, 1.0 / m, 0.0)
+        self._inv_I[k] = np.where(free, 1.0 / inertia, 0.0)
+        self._need_rebuild = True
+        self._have_forces = False
         self._dt_checked = False
 
     def bonded_energy(self) -> dict:

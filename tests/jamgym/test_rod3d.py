@@ -22,22 +22,31 @@ def _transport(v, t1, t2):
     return v * c + np.cross(n, v) * s + n * (n @ v) * (1 - c)
 
 
-def _energy(x, theta, u0, t0, ei, gj, lbar, clamp_e, clamp_u):
-    """Reference energy of an open rod x[0..n] clamped before node 0 (edge -1 = clamp_e),
-    with the reference frames transported in time from (u0, t0)."""
+def _energy(x, theta, u0, t0, ei, gj, lbar, clamp_e, clamp_u, ei2=None, clamp_th=0.0):
+    """Reference energy of an open rod x[0..n] clamped before node 0 (edge -1 = clamp_e,
+    director clamp_u, twist angle clamp_th), with the reference frames transported in time
+    from (u0, t0). ``ei2`` given: anisotropic bending, EI1 = ei against deflection along the
+    material director m1, EI2 = ei2 along m2 (Bergou et al. 2008)."""
     e = np.diff(x, axis=0)
     t = e / np.linalg.norm(e, axis=1)[:, None]
     u = np.array([_transport(u0[k], t0[k], t[k]) for k in range(len(e))])
     es = [clamp_e] + list(e)
     ts = [clamp_e / np.linalg.norm(clamp_e)] + list(t)
     us = [clamp_u] + list(u)
-    th = np.concatenate([[0.0], theta])
+    th = np.concatenate([[clamp_th], theta])
     energy = 0.0
     for j in range(len(e)):
         a, b = es[j], es[j + 1]
         # turning angle phi: |kb| = 2 tan(phi/2)
         phi = np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b)
-        energy += ei / (2 * lbar) * (2 * np.tan(phi / 2)) ** 2
+        if ei2 is None:
+            energy += ei / (2 * lbar) * (2 * np.tan(phi / 2)) ** 2
+        else:  # the curvature binormal on each edge's material frame
+            kb = 2 * np.tan(phi / 2) * np.cross(a, b) / np.linalg.norm(np.cross(a, b))
+            for q in (j, j + 1):
+                m1 = np.cos(th[q]) * us[q] + np.sin(th[q]) * np.cross(ts[q], us[q])
+                m2 = np.cross(ts[q], m1)
+                energy += (ei * (kb @ m2) ** 2 + ei2 * (kb @ m1) ** 2) / (4 * lbar)
         p = _transport(us[j], ts[j], ts[j + 1])
         mref = np.arctan2(np.cross(p, us[j + 1]) @ ts[j + 1], p @ us[j + 1])
         m = th[j + 1] - th[j] + mref
@@ -45,7 +54,7 @@ def _energy(x, theta, u0, t0, ei, gj, lbar, clamp_e, clamp_u):
     return energy
 
 
-def _kernel_tables(x, theta, u0, t0, ei, gj, lbar, clamp_e, clamp_u):
+def _kernel_tables(x, theta, u0, t0, ei, gj, lbar, clamp_e, clamp_u, ei2=None, clamp_th=0.0):
     n = len(x) - 1
     redge = np.stack([np.arange(n), np.arange(1, n + 1)], axis=1).astype(np.int64)
     rjoint = np.stack([np.arange(-1, n - 1), np.arange(n)], axis=1).astype(np.int64)
@@ -55,14 +64,18 @@ def _kernel_tables(x, theta, u0, t0, ei, gj, lbar, clamp_e, clamp_u):
     rstate[:, rk.S_T:rk.S_T + 3] = t0
     rjpar = np.zeros((n, rk.N_JPAR))
     rjpar[:, rk.J_EI] = ei
+    rjpar[:, rk.J_EI2] = ei if ei2 is None else ei2
     rjpar[:, rk.J_GJ] = gj
     rjpar[:, rk.J_LBAR] = lbar
     rjpar[0, rk.J_E:rk.J_E + 3] = clamp_e
     rjpar[0, rk.J_U:rk.J_U + 3] = clamp_u
+    rjpar[0, rk.J_TH] = clamp_th
     return redge, rjoint, rstate, rjpar
 
 
-def test_forces_and_torques_are_the_gradient_of_the_reference_energy():
+@pytest.mark.parametrize("ei2, clamp_th", [(None, 0.0), (0.5e-3, 0.0), (6e-3, 0.7)],
+                         ids=["isotropic", "EI2 < EI1", "EI2 > EI1, turned clamp"])
+def test_forces_and_torques_are_the_gradient_of_the_reference_energy(ei2, clamp_th):
     rng = np.random.default_rng(1)
     n = 6
     dx = 0.01
@@ -79,7 +92,7 @@ def test_forces_and_torques_are_the_gradient_of_the_reference_energy():
     ei, gj, lbar = 2e-3, 1.5e-3, dx
     clamp_e = np.array([dx, 0.0, 0.0])
     clamp_u = np.array([0.0, 1.0, 0.0])
-    args = (ei, gj, lbar, clamp_e, clamp_u)
+    args = (ei, gj, lbar, clamp_e, clamp_u, ei2, clamp_th)
     redge, rjoint, rstate, rjpar = _kernel_tables(x, theta, u0, t0, *args)
     f = np.zeros_like(x)
     inv = np.arange(n + 1)
@@ -127,9 +140,9 @@ def _props(n):
             "rhoJ": RHO * 2 * inertia, "EA": E * area}
 
 
-def core3d(n: int = 21, damping: float = 0.0, bond_damping: float = 0.1):
+def core3d(n: int = 21, damping: float = 0.0, bond_damping: float = 0.1, bending=None):
     """(world, rod, properties) of the bare 3D core along +x, clamped at node 0 with its
-    material director along +y."""
+    material director along +y (``bending``: the rod's bending_stiffness, default EI)."""
     p = _props(n)
     w = World(dim=3, dt=1e-5, gravity=(0.0, 0.0, 0.0),
               contact=ContactModel(stiffness=1.0, restitution=0.5, friction=0.0))
@@ -143,8 +156,8 @@ def core3d(n: int = 21, damping: float = 0.0, bond_damping: float = 0.1):
     k = p["EA"] / p["dx"]
     w.add_bonds(np.stack([ids[:-1], ids[1:]], axis=1), k,
                 2 * bond_damping * math.sqrt(k * 0.5 * m[1]))
-    rod = w.add_rod(ids, p["EI"], p["GJ"], p["rhoJ"] * p["dx"], clamp_direction=(1, 0, 0),
-                    clamp_director=(0, 1, 0))
+    rod = w.add_rod(ids, p["EI"] if bending is None else bending, p["GJ"], p["rhoJ"] * p["dx"],
+                    clamp_direction=(1, 0, 0), clamp_director=(0, 1, 0))
     w.damping_rate = damping
     w.dt = 0.3 * 2.0 / (2 * math.sqrt(E / RHO) / p["dx"])  # 0.3 of the axial bound
     return w, rod, p
@@ -219,6 +232,36 @@ def test_small_tip_load_in_two_planes(plane):
     assert tip[plane] == pytest.approx(force * L**3 / (3 * p["EI"]), rel=0.005)
     assert abs(tip[3 - plane]) < 1e-9 * L
     assert abs(w.rod_twist(rod)).max() < 1e-9
+
+
+def test_anisotropic_cantilever_deflects_by_the_stiffness_of_each_plane():
+    """A rectangular-like section, EI1 = 4 EI2 (EI1 against deflection along the clamp's
+    material director m1 = y, EI2 along m2 = t x m1 = z), n = 41: a small tip load along
+    m1, along m2 and at 45 deg between them. Each deflection component is
+    ``F_i L^3 / (3 EI_i)``, so under the 45 deg load the tip moves at atan(EI1 / EI2) from
+    m1, not along the load. (The error, +3.1e-4 in every case, is the discretisation's
+    0.5 / (n - 1)^2, as for the isotropic rod.)"""
+    n = 41
+    p = _props(n)
+    ei1, ei2 = 4 * p["EI"], p["EI"]
+    force = 1e-3 * ei2 / L**2
+    tips = []
+    for direction in ((0, 1, 0), (0, 0, 1), (0, 1 / math.sqrt(2), 1 / math.sqrt(2))):
+        w, rod, p = core3d(n, bending=(ei1, ei2))
+        w1 = omega1(p)  # the soft plane's (EI2 = EI)
+        w.damping_rate = 2 * w1
+        _load(w, force * np.array(direction))
+        relax(w, w1, tol=1e-9)  # the tip deflects 3e-4 L at most: converge well below
+        tips.append(w.positions[-1].copy())
+        assert abs(w.rod_twist(rod)).max() < 1e-6  # bending-twist coupling: 2nd order
+    (_, y1, z1), (_, y2, z2), (_, y3, z3) = tips
+    d1, d2 = force * L**3 / (3 * ei1), force * L**3 / (3 * ei2)
+    assert y1 == pytest.approx(d1, rel=1e-3) and abs(z1) < 1e-6 * d1
+    assert z2 == pytest.approx(d2, rel=1e-3) and abs(y2) < 1e-6 * d2
+    assert y3 == pytest.approx(d1 / math.sqrt(2), rel=1e-3)
+    assert z3 == pytest.approx(d2 / math.sqrt(2), rel=1e-3)
+    assert math.atan2(z3, y3) == pytest.approx(math.atan(ei1 / ei2), abs=1e-6)
+    assert math.atan2(z3, y3) - math.pi / 4 > 0.5  # 31 deg off the load
 
 
 @pytest.mark.slow
@@ -332,18 +375,34 @@ def test_add_rod_errors_name_the_argument():
         w3.add_rod([0], 1.0)
     with pytest.raises(ValueError, match="bending_stiffness"):
         w3.add_rod([0, 1], -1.0)
+    # the pair (EI1, EI2): each entry finite and >= 0, exactly two of them
+    bad = {(-1.0, 2.0): r"bending_stiffness\[0\]=-1.0 is outside the valid range \[0, inf\)",
+           (1.0, math.inf): r"bending_stiffness\[1\]=inf is outside the valid range \[0, inf\)",
+           (1.0, math.nan): r"bending_stiffness\[1\]=nan is outside the valid range \[0, inf\)",
+           (1.0, 2.0, 3.0): r"bending_stiffness must be EI or a pair \(EI1, EI2\), each in "
+                            r"\[0, inf\), got \(1.0, 2.0, 3.0\)",
+           (): r"bending_stiffness must be EI or a pair .* got \(\)"}
+    for value, message in bad.items():
+        with pytest.raises(ValueError, match=message):
+            w3.add_rod([0, 1], value)
+    with pytest.raises(ValueError, match=r"bending_stiffness=nan is outside the valid range"):
+        w3.add_rod([0, 1], math.nan)
     with pytest.raises(ValueError, match="a closed rod needs >= 3 nodes"):
         w3.add_rod([0, 1], 1.0, closed=True)
     with pytest.raises(ValueError, match="clamp_director must not be along"):
         w3.add_rod([0, 1], 1.0, clamp_direction=(1, 0, 0), clamp_director=(2, 0, 0))
 
 
-def test_energy_is_conserved_in_undamped_bending_twisting_motion():
+@pytest.mark.parametrize("ei2_over_ei1", [None, 0.25], ids=["isotropic", "EI2 = EI1 / 4"])
+def test_energy_is_conserved_in_undamped_bending_twisting_motion(ei2_over_ei1):
     """Released from a bent, twisted state (bending in two planes and twist coupled through
-    the reference twist), the undamped rod keeps its total energy: translational and twist
-    kinetic energy plus stretch, bending and twist energy."""
+    the reference twist, and with two bending stiffnesses through the material frame too),
+    the undamped rod keeps its total energy: translational and twist kinetic energy plus
+    stretch, bending and twist energy."""
     n = 11
-    w, rod, p = core3d(n, bond_damping=0.0)
+    ei = _props(n)["EI"]
+    bending = None if ei2_over_ei1 is None else (ei, ei2_over_ei1 * ei)
+    w, rod, p = core3d(n, bond_damping=0.0, bending=bending)
     w.dt /= 4  # symplectic Euler's energy error in the stiff axial modes is ~(omega dt)^2
     s = np.arange(n) * p["dx"]
     pos = np.stack([s, 0.2 * s**2 / L, 0.1 * s**3 / L**2], axis=1)
