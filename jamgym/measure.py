@@ -9,7 +9,9 @@ Protocol
     *Preparation* (:func:`prepare`): build the segment with background viscous damping
     ``-m c v`` (``config.with_(damping_rate=c)``, default ``c = 20 /s``: near critical for
     the vented hanging segment's first mode, ~9 rad/s, and a decay rate of ``c/2 = 10 /s``
-    for the jammed one's, ~140 rad/s); ramp the vacuum linearly in ``ramp_steps`` steps over
+    for the jammed one's, ~140 rad/s; divided by ``sqrt(mass_scaling)``, which lowers every
+    frequency by that factor, so each mode keeps its damping ratio: 4 /s for the 3D
+    default); ramp the vacuum linearly in ``ramp_steps`` steps over
     ``ramp_time`` (50 ms, a pneumatic-like lag); settle. Background damping only removes
     kinetic energy: it does not change a static equilibrium, but it does pick one of the
     many frictional equilibria of the packing (the same one for the same arguments).
@@ -272,8 +274,16 @@ def elastic_energy(seg: Segment, contacts=None) -> float:
 
 
 # ---------------------------------------------------------------------- protocol
+def default_damping(config: SegmentConfig) -> float:
+    """Background damping rate of the measurements, 1/s: ``DEFAULT_DAMPING /
+    sqrt(mass_scaling)``, so every mode keeps the damping ratio it has in the unscaled
+    segment at ``DEFAULT_DAMPING`` (mass scaling lowers every natural frequency by
+    ``sqrt(mass_scaling)``; an unchanged rate would overdamp the slow modes into a crawl)."""
+    return DEFAULT_DAMPING / math.sqrt(config.mass_scaling)
+
+
 def _damped(config: SegmentConfig, damping_rate: float | None) -> SegmentConfig:
-    rate = DEFAULT_DAMPING if damping_rate is None else damping_rate
+    rate = default_damping(config) if damping_rate is None else damping_rate
     rate = check_real("damping_rate", rate, 0.0, None)
     return config if config.damping_rate == rate else config.with_(damping_rate=rate)
 
@@ -392,7 +402,7 @@ def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
 
 
 def prepare(config: SegmentConfig, vacuum: float, seed: int = 0, *,
-            damping_rate: float | None = DEFAULT_DAMPING, ramp_time: float = 0.05,
+            damping_rate: float | None = None, ramp_time: float = 0.05,
             ramp_steps: int = 25, settle_kw: dict | None = None) -> tuple[Segment, Window]:
     """A segment at ``vacuum`` in equilibrium: built with background damping
     ``damping_rate`` (1/s; ``None``: the default), the vacuum ramped over ``ramp_time``,
@@ -421,7 +431,7 @@ def _fit(forces: np.ndarray, xs: np.ndarray, errs: np.ndarray) -> tuple[float, f
 
 
 def tip_stiffness(config: SegmentConfig, vacuum: float, seed: int = 0, load: float = 0.02, *,
-                  damping_rate: float | None = DEFAULT_DAMPING, ramp_time: float = 0.05,
+                  damping_rate: float | None = None, ramp_time: float = 0.05,
                   ramp_steps: int = 25, load_ramp: float = 0.1,
                   settle_kw: dict | None = None) -> StiffnessResult:
     """Transverse tip stiffness of ``config`` at ``vacuum`` (0..1), N/m.
@@ -463,7 +473,7 @@ def tip_stiffness(config: SegmentConfig, vacuum: float, seed: int = 0, load: flo
 
 def steady_deflection(config: SegmentConfig, vacuum: float, seed: int = 0,
                       tip_force: float = 0.2, payload: float = 0.0, *,
-                      damping_rate: float | None = DEFAULT_DAMPING, ramp_time: float = 0.05,
+                      damping_rate: float | None = None, ramp_time: float = 0.05,
                       ramp_steps: int = 25, load_ramp: float = 0.1,
                       settle_kw: dict | None = None) -> DeflectionResult:
     """Steady tip displacement of ``config`` at ``vacuum`` under a transverse tip force
@@ -499,7 +509,7 @@ def steady_deflection(config: SegmentConfig, vacuum: float, seed: int = 0,
 
 
 def shape_locking(config: SegmentConfig, tension: float, vacuum: float = 1.0, seed: int = 0,
-                  *, damping_rate: float | None = DEFAULT_DAMPING, ramp_time: float = 0.05,
+                  *, damping_rate: float | None = None, ramp_time: float = 0.05,
                   ramp_steps: int = 25, load_ramp: float = 0.1,
                   settle_kw: dict | None = None) -> ShapeLockResult:
     """Bend with the tendon, jam, release: does the segment keep its shape?
@@ -517,7 +527,7 @@ def shape_locking(config: SegmentConfig, tension: float, vacuum: float = 1.0, se
 
 def shape_locking_sweep(config: SegmentConfig, tension: float,
                         vacuums: tuple[float, ...] = (0.0, 1.0), seed: int = 0, *,
-                        damping_rate: float | None = DEFAULT_DAMPING, ramp_time: float = 0.05,
+                        damping_rate: float | None = None, ramp_time: float = 0.05,
                         ramp_steps: int = 25, load_ramp: float = 0.1,
                         settle_kw: dict | None = None) -> tuple[ShapeLockResult, ...]:
     """:func:`shape_locking` at several vacuum levels; the rest and bent stages (identical

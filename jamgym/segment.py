@@ -16,6 +16,21 @@ Planar slice model: every 2D particle of the sleeve stands for a row of identica
 across the out-of-plane ``depth``; its mass and contact stiffness are those of the row, and
 pressures act over ``depth``. The core is the real round rod (its EI, EA and mass per
 length). Gravity acts with the true masses even when ``mass_scaling`` inflates inertia.
+
+3D (``SegmentConfig(dim=3)``), the same parts with the same contact engine:
+
+- core: a clamped discrete elastic rod (:meth:`World.add_rod`: bending EI, twist
+  ``GJ = E/(2(1+nu)) pi r^4/2``, the base tangent and material frame clamped) on the same
+  axial bonds and node masses;
+- sleeve: spheres packed without overlaps in the annulus between core and membrane
+  (:class:`jamgym.packing.CylindricalShell`) at the volume ``packing_fraction``;
+- membrane: a triangulated tube of bonded particles (:mod:`jamgym.tube`; springs
+  ``sqrt(3)/2 E t`` give the latex sheet's in-plane stiffness) from a fixed base cap to a
+  tip cap of particle rings rigidly bonded to the last two core nodes; the tube and the
+  two end fans are a closed :meth:`World.add_pressure_surface` loaded by ``v p_max``;
+- actuation: tendons from anchors beside the base at ``tendon_angles`` around the axis
+  to the tip node (default four, 90 degrees apart: any bending plane), an optional
+  twisting moment on the core's tip edge (:meth:`Segment.set_tip_torque`).
 """
 
 from __future__ import annotations
@@ -34,7 +49,11 @@ __all__ = ["SegmentConfig", "Segment"]
 
 @dataclass(frozen=True)
 class SegmentConfig:
-    """Parameters of a planar jamming segment (SI units throughout).
+    """Parameters of a jamming segment, planar or 3D (SI units throughout).
+
+    Dimension
+        dim: 2 (the planar slice, the proposal's setting) or 3. Fields marked *3D* are
+            read only in 3D; defaults marked 2D / 3D differ by dimension.
 
     Geometry and core
         length: core length L from the clamped base node to the tip node, m.
@@ -44,8 +63,12 @@ class SegmentConfig:
         core_density: core density, kg/m^3 (node mass ``rho A dx``; half at the ends).
         core_damping_ratio: damping ratio of the axial Kelvin-Voigt bonds
             (``c_bond = 2 zeta sqrt(k m_node / 2)``).
-        core_bending: give the core bending stiffness (the proposal's core has none).
-        axis: unit vector from base to tip in the world frame.
+        core_bending: give the core bending stiffness (the proposal's core has none; in
+            3D also its twist).
+        axis: unit vector from base to tip in the world frame (default: down, along
+            gravity: (0, -1) / (0, 0, -1)).
+        core_poisson_ratio: *3D* Poisson ratio of the core, for ``G = E / (2 (1 + nu))``
+            of its twist (0.5: silicone is nearly incompressible).
 
     Sleeve
         sleeve: include the bead sleeve (False leaves the bare core).
@@ -54,20 +77,23 @@ class SegmentConfig:
             ``6 n_core`` beads placed at random in annuli ``r_core + 1.5 r_bead`` to
             ``r_core + 3 r_bead`` around the core nodes; overlaps are resolved by a damped
             relaxation of the beads alone before t = 0).
-        bead_radius: mean bead radius, m.
+        bead_radius: mean bead radius, m (2D / 3D default 2 mm / 3 mm).
         bead_radius_spread: relative width of the uniform radius distribution
             (radii in ``r (1 -+ spread/2)``), in [0, 0.5].
         bead_density: bead material density, kg/m^3.
-        sleeve_thickness: radial gap between core surface and membrane, m.
-        packing_fraction: target area fraction of beads in the sleeve (``"packed"``).
+        sleeve_thickness: radial gap between core surface and membrane, m (8 mm / 12 mm).
+        packing_fraction: target area (2D) or volume (3D) fraction of beads in the sleeve
+            (``"packed"``; default 0.74 / 0.55, valid below 0.84 / 0.64).
         beads_per_node: beads per core node for the annulus rule (proposal: 6).
 
     Membrane
         membrane: enclose the sleeve in a membrane (needed by the pressure model).
         membrane_youngs_modulus: membrane E, Pa.
         membrane_thickness: membrane wall thickness, m.
-        membrane_node_radius: radius of the membrane particles, m (default 0.8 r_bead:
-            the chain's gaps stay narrower than the smallest bead).
+        membrane_node_radius: radius of the membrane particles, m (default 0.8 r_bead in
+            2D, where the chain's gaps stay narrower than the smallest bead; r_bead in 3D).
+        membrane_node_spacing: *3D* distance between neighbouring tube nodes, m
+            (default ``2.4 r_m``, see :attr:`membrane_spacing_m`; at least ``2 r_m``).
         membrane_node_mass_ratio: inertia of membrane and cap nodes as a fraction of a
             mean bead row's mass (a named mass scaling: latex, 930 kg/m^3, is far lighter and
             would force a much smaller time step). Their weight stays the latex's.
@@ -102,23 +128,38 @@ class SegmentConfig:
         - Membrane: natural latex, E = 1.4 MPa, 0.5 mm wall (latex balloons and
           sleeves, the membranes of those devices).
         - Vacuum: p_max = 80 kPa, a typical laboratory vacuum (70-90 kPa).
+        - 3D (``SegmentConfig(dim=3)``): the same core, materials and vacuum; 6 mm glass
+          beads (+-10 %) in a 12 mm sleeve (two layers, 34 mm outer diameter with the
+          membrane, like the 25-32 mm modules of Ranzani et al. 2015) at a volume
+          fraction of 0.55 (random loose packing; 0.58 no longer fits without overlaps),
+          membrane nodes as large as the beads, and ``mass_scaling = 25``.
 
     Loads and time stepping
-        gravity: gravitational acceleration, m/s^2 (2 components).
-        tendon_offset: lateral offset of the tendon anchor at the base (along the
-            left normal of the axis), m (default: the membrane radius).
+        gravity: gravitational acceleration, m/s^2 (``dim`` components; default 9.81
+            along the axis).
+        tendon_offset: lateral offset of the tendon anchors at the base (along the
+            left normal of the axis in 2D), m (default: the outer radius).
+        tendon_angles: *3D* angle of each tendon anchor around the axis, from n1 toward n2
+            (:attr:`frame`), rad (default four: 0, 90, 180, 270 degrees).
+        bend_direction: *3D* angle of :attr:`Segment.normal` (the direction of tip loads,
+            deflections and :meth:`Segment.set_tendon_tension`) from n1 toward n2, rad.
         dt: time step, s (default: ``dt_safety`` times the stable bound).
         dt_safety: fraction of the stable bound allowed, (0, 1]; default 0.35 with a
             sleeve, 0.9 for a bare core. The contact bound is that of a single contact; a
             jammed bead touches four or more neighbours, and above about 0.4 the packing
             heats up numerically (measured bead speeds rise tenfold).
-        mass_scaling: factor on every particle's inertia (not its weight) to afford a
-            larger time step in quasi-static work; 1 = physical.
+        mass_scaling: factor on every particle's (and the 3D core's twist) inertia, not
+            its weight, to afford a larger time step; 1 = physical (2D default). The 3D
+            default with a sleeve, 25, buys a 5x larger time step (at the physical one the
+            3D segment, four times the planar slice's particles, runs at about 0.04
+            simulated s per wall s): static equilibria are unchanged, dynamics run
+            ``sqrt(25) = 5`` times slower (natural frequencies / 5).
         relax_time: duration of the damped settling run that relaxes the sleeve before
             t = 0, s.
         damping_rate: background viscous damping rate of all particles, 1/s (0: none).
     """
 
+    dim: int = 2
     length: float = 0.15
     n_core: int = 21
     core_radius: float = 5e-3
@@ -126,15 +167,16 @@ class SegmentConfig:
     core_density: float = 1070.0
     core_damping_ratio: float = 0.1
     core_bending: bool = True
-    axis: tuple[float, float] = (0.0, -1.0)
+    axis: tuple[float, ...] | None = None
+    core_poisson_ratio: float = 0.5
 
     sleeve: bool = True
     bead_layout: str = "packed"
-    bead_radius: float = 2e-3
+    bead_radius: float | None = None
     bead_radius_spread: float = 0.2
     bead_density: float = 2500.0
-    sleeve_thickness: float = 8e-3
-    packing_fraction: float = 0.74
+    sleeve_thickness: float | None = None
+    packing_fraction: float | None = None
     beads_per_node: int = 6
 
     membrane: bool = True
@@ -143,6 +185,7 @@ class SegmentConfig:
     membrane_node_radius: float | None = None
     membrane_node_mass_ratio: float = 1.0
     membrane_hoop: bool = True
+    membrane_node_spacing: float | None = None
 
     contact_stiffness: float | None = None
     restitution: float = 0.3
@@ -152,16 +195,31 @@ class SegmentConfig:
     stiffness_gain: float = 9.0
     depth: float | None = None
 
-    gravity: tuple[float, float] = (0.0, -9.81)
+    gravity: tuple[float, ...] | None = None
     tendon_offset: float | None = None
+    tendon_angles: tuple[float, ...] | None = None
+    bend_direction: float = 0.0
     dt: float | None = None
     dt_safety: float | None = None
-    mass_scaling: float = 1.0
+    mass_scaling: float | None = None
     relax_time: float = 0.02
     damping_rate: float = 0.0
 
     def __post_init__(self) -> None:
         c = "SegmentConfig."
+        if self.dim not in (2, 3) or isinstance(self.dim, bool):
+            raise ValueError(f"{c}dim={self.dim!r} must be 2 (planar) or 3")
+        d = self.dim
+        if self.axis is None:
+            object.__setattr__(self, "axis", (0.0, -1.0) if d == 2 else (0.0, 0.0, -1.0))
+        if self.gravity is None:
+            object.__setattr__(self, "gravity", (0.0, -9.81) if d == 2 else (0.0, 0.0, -9.81))
+        for name, planar, solid in (("packing_fraction", 0.74, 0.55),
+                                    ("bead_radius", 2e-3, 3e-3),
+                                    ("sleeve_thickness", 8e-3, 12e-3),
+                                    ("mass_scaling", 1.0, 25.0 if self.sleeve else 1.0)):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, planar if d == 2 else solid)
         check_real(c + "length", self.length, 0.0, None, lo_open=True)
         check_int(c + "n_core", self.n_core, 3, 100000)
         check_real(c + "core_radius", self.core_radius, 0.0, None, lo_open=True)
@@ -169,15 +227,16 @@ class SegmentConfig:
         check_real(c + "core_density", self.core_density, 0.0, None, lo_open=True)
         check_real(c + "core_damping_ratio", self.core_damping_ratio, 0.0, None)
         ax = np.asarray(self.axis, dtype=float)
-        if ax.shape != (2,) or not np.isfinite(ax).all() or np.linalg.norm(ax) == 0:
-            raise ValueError(f"{c}axis={self.axis!r} must be a non-zero 2-vector")
+        if ax.shape != (d,) or not np.isfinite(ax).all() or np.linalg.norm(ax) == 0:
+            raise ValueError(f"{c}axis={self.axis!r} must be a non-zero {d}-vector (dim={d})")
         object.__setattr__(self, "axis", tuple(float(a) for a in ax / np.linalg.norm(ax)))
         check_choice(c + "bead_layout", self.bead_layout, ("packed", "annulus"))
         check_real(c + "bead_radius", self.bead_radius, 0.0, None, lo_open=True)
         check_real(c + "bead_radius_spread", self.bead_radius_spread, 0.0, 0.5)
         check_real(c + "bead_density", self.bead_density, 0.0, None, lo_open=True)
         check_real(c + "sleeve_thickness", self.sleeve_thickness, 0.0, None, lo_open=True)
-        check_real(c + "packing_fraction", self.packing_fraction, 0.0, 0.84, lo_open=True)
+        check_real(c + "packing_fraction", self.packing_fraction, 0.0, 0.84 if d == 2 else 0.64,
+                   lo_open=True)
         check_int(c + "beads_per_node", self.beads_per_node, 0, 1000)
         check_real(c + "membrane_youngs_modulus", self.membrane_youngs_modulus, 0.0, None,
                    lo_open=True)
@@ -197,11 +256,28 @@ class SegmentConfig:
         if self.depth is not None:
             check_real(c + "depth", self.depth, 0.0, None, lo_open=True)
         g = np.asarray(self.gravity, dtype=float)
-        if g.shape != (2,) or not np.isfinite(g).all():
-            raise ValueError(f"{c}gravity={self.gravity!r} must be a finite 2-vector")
+        if g.shape != (d,) or not np.isfinite(g).all():
+            raise ValueError(f"{c}gravity={self.gravity!r} must be a finite {d}-vector (dim={d})")
         object.__setattr__(self, "gravity", tuple(float(a) for a in g))
         if self.tendon_offset is not None:
             check_real(c + "tendon_offset", self.tendon_offset)
+        check_real(c + "core_poisson_ratio", self.core_poisson_ratio, -1.0, 0.5,
+                   lo_open=True)
+        check_real(c + "bend_direction", self.bend_direction)
+        if self.membrane_node_spacing is not None:
+            check_real(c + "membrane_node_spacing", self.membrane_node_spacing,
+                       2.0 * self.membrane_node_radius_m, None)
+        if self.tendon_angles is None:
+            object.__setattr__(self, "tendon_angles", (0.0,) if d == 2 else
+                               tuple(0.5 * math.pi * k for k in range(4)))
+        ang = np.asarray(self.tendon_angles, dtype=float).reshape(-1)
+        if len(ang) < 1 or not np.isfinite(ang).all() or (d == 2 and len(ang) != 1):
+            raise ValueError(f"{c}tendon_angles={self.tendon_angles!r} must be one finite "
+                             "angle (rad) per tendon (dim=2: exactly one)")
+        object.__setattr__(self, "tendon_angles", tuple(float(a) for a in ang))
+        if d == 3 and self.sleeve and self.bead_layout == "annulus":
+            raise ValueError(f"{c}bead_layout='annulus' is the proposal's planar rule; "
+                             "dim=3 needs bead_layout='packed'")
         if self.dt is not None:
             check_real(c + "dt", self.dt, 0.0, None, lo_open=True)
         if self.dt_safety is None:
@@ -263,8 +339,9 @@ class SegmentConfig:
     @property
     def membrane_node_radius_m(self) -> float:
         """Membrane particle radius, m."""
-        return 0.8 * self.bead_radius if self.membrane_node_radius is None \
-            else float(self.membrane_node_radius)
+        if self.membrane_node_radius is None:
+            return (0.8 if self.dim == 2 else 1.0) * self.bead_radius
+        return float(self.membrane_node_radius)
 
     @property
     def membrane_radius_m(self) -> float:
@@ -288,8 +365,8 @@ class SegmentConfig:
     @property
     def row_factor(self) -> float:
         """Spheres per 2D bead row, ``depth / (2 r_bead)`` (1 for the annulus layout, whose
-        beads are single spheres as in the proposal)."""
-        if self.bead_layout == "annulus":
+        beads are single spheres as in the proposal, and in 3D)."""
+        if self.bead_layout == "annulus" or self.dim == 3:
             return 1.0
         return self.depth_m / (2.0 * self.bead_radius)
 
@@ -306,6 +383,12 @@ class SegmentConfig:
         # max 0.7-1.0 % in tests/jamgym/test_membrane.py)
         r = self.bead_radius
         p = max(self.p_max, 1e3)
+        if self.dim == 3:
+            # 3D: the mean contact force of a packing at volume fraction phi with z contacts
+            # per bead under p is 4 pi r^2 p / (phi z) (contact virial), about 4.2 r^2 p at
+            # phi = 0.6, z = 5; same margin for force chains as in 2D (measured overlaps in
+            # tests/jamgym/test_segment3d.py)
+            return 4.2 * r**2 * p / (0.00119 * r)
         return p * (2 * r) ** 2 / 2 / (0.00119 * r)
 
     @property
@@ -326,8 +409,46 @@ class SegmentConfig:
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
-        """Plain dict of the fields (for logs and caches)."""
-        return asdict(self)
+        """Plain dict of the fields (for logs and caches). A planar config leaves out
+        ``dim`` and the fields only 3D reads (so planar cache keys predate 3D)."""
+        d = asdict(self)
+        if self.dim == 2:
+            for k in _ONLY_3D:
+                d.pop(k)
+        return d
+
+    # ----------------------------------------------------------------- 3D quantities
+    @property
+    def polar_moment(self) -> float:
+        """Core polar moment J = pi r^4 / 2, m^4."""
+        return 0.5 * math.pi * self.core_radius**4
+
+    @property
+    def GJ(self) -> float:
+        """Core torsional stiffness ``G J`` with ``G = E / (2 (1 + nu))``, N m^2."""
+        return self.core_youngs_modulus / (2.0 * (1.0 + self.core_poisson_ratio)) \
+            * self.polar_moment
+
+    @property
+    def membrane_spacing_m(self) -> float:
+        """Distance between neighbouring membrane nodes of the 3D tube, m (default
+        ``2.4 r_m``: a mesh hole leaves a gap of radius ``(2.4/sqrt(3) - 1) r_m = 0.39 r_m``,
+        so a bead must overlap the nodes by half its radius to pass)."""
+        return 2.4 * self.membrane_node_radius_m if self.membrane_node_spacing is None \
+            else float(self.membrane_node_spacing)
+
+    @property
+    def frame(self) -> np.ndarray:
+        """Rest frame, rows (axis, n1, n2) in 3D (n1, n2 transverse, ``n2 = axis x n1``;
+        ``n1`` is the world axis least aligned with the segment's, projected); in 2D rows
+        (axis, left normal)."""
+        a = np.asarray(self.axis)
+        if self.dim == 2:
+            return np.array([a, [-a[1], a[0]]])
+        e = np.eye(3)[int(np.argmin(np.abs(a)))]
+        n1 = e - (e @ a) * a
+        n1 /= np.linalg.norm(n1)
+        return np.array([a, n1, np.cross(a, n1)])
 
     @classmethod
     def proposal(cls) -> SegmentConfig:
@@ -358,6 +479,10 @@ class SegmentConfig:
         )
 
 
+_ONLY_3D = ("dim", "core_poisson_ratio", "membrane_node_spacing", "tendon_angles",
+            "bend_direction")
+
+
 @dataclass
 class _Parts:
     core: np.ndarray
@@ -386,24 +511,34 @@ class Segment:
             raise TypeError(f"config must be a SegmentConfig, got {type(cfg).__name__}")
         self.seed = int(seed)
         self._rng = np.random.default_rng(self.seed)
-        self._a = np.asarray(cfg.axis)
-        self._nrm = np.array([-self._a[1], self._a[0]])  # left normal
+        self._dim = d = cfg.dim
+        self._frame = cfg.frame
+        self._a = self._frame[0]
+        if d == 2:
+            self._nrm = self._frame[1]  # left normal
+        else:  # the bending direction: bend_direction from n1 toward n2
+            phi = cfg.bend_direction
+            self._nrm = math.cos(phi) * self._frame[1] + math.sin(phi) * self._frame[2]
         self._vacuum = 0.0
-        self._tip_force = np.zeros(2)
+        self._tip_force = np.zeros(d)
         self._payload = 0.0
         self._tendon_tension = 0.0
-        self.world = World(dim=2, dt=1.0, gravity=(0.0, 0.0),
+        self._tensions = np.zeros(len(cfg.tendon_angles))
+        self.world = World(dim=d, dt=1.0, gravity=(0.0,) * d,
                            contact=cfg.contact_model_at(0.0), integrator="euler",
                            dt_safety=1.0, max_speed=self.MAX_SPEED)
         self._light = np.zeros(0, dtype=np.int64)
         self._light_true_mass = 0.0
+        self._rod: int | None = None
+        self._tube = None
         self.parts = self._build()
         self._inertia_mass = self.world.masses * cfg.mass_scaling
         self._true_mass = self.world.masses.copy()
         self._true_mass[self._light] = self._light_true_mass
         self.world.set_mass(np.arange(self.world.n), self._inertia_mass)
         self.world.damping_rate = cfg.damping_rate
-        self._tendon = self.world.add_tendon(int(self.parts.core[-1]), self.tendon_anchor)
+        self._tendons = [self.world.add_tendon(int(self.parts.core[-1]), a)
+                         for a in self.tendon_anchors]
         self._dt = cfg.dt if cfg.dt is not None else cfg.dt_safety * self.stable_dt_bound()
         bound = self.stable_dt_bound()
         if self._dt > cfg.dt_safety * bound:
@@ -419,13 +554,21 @@ class Segment:
         self.world._steps = 0
 
     # ------------------------------------------------------------------ building
-    def _local(self, s, y) -> np.ndarray:
+    def _local(self, s, y, z=None) -> np.ndarray:
+        """World points from rest-frame coordinates: ``s`` along the axis, ``y`` along the
+        left normal (2D) or n1 (3D), ``z`` along n2 (3D)."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
         y = np.atleast_1d(np.asarray(y, dtype=float))
-        return s[:, None] * self._a[None, :] + y[:, None] * self._nrm[None, :]
+        out = s[:, None] * self._a[None, :] + y[:, None] * self._frame[1][None, :]
+        if z is not None:
+            out = out + np.atleast_1d(np.asarray(z, dtype=float))[:, None] \
+                * self._frame[2][None, :]
+        return out
 
     def _build(self) -> _Parts:
         cfg = self.config
+        if cfg.dim == 3:
+            return self._build_3d()
         w = self.world
         n = cfg.n_core
         dx = cfg.dx
@@ -456,6 +599,134 @@ class Segment:
             self._membrane(parts)
             parts.beads = self._packed_beads()
         return parts
+
+    def _core_3d(self) -> np.ndarray:
+        """Core nodes on the axis: axial bonds and a clamped discrete elastic rod (bending
+        EI, twist GJ, edge twist inertia ``rho J dx`` times ``mass_scaling``)."""
+        cfg = self.config
+        w = self.world
+        n = cfg.n_core
+        dx = cfg.dx
+        core = w.add_particles(self._local(np.arange(n) * dx, np.zeros(n), np.zeros(n)),
+                               cfg.core_radius, density=1000.0)
+        m = np.full(n, cfg.node_mass)
+        m[0] *= 0.5
+        m[-1] *= 0.5
+        w.set_mass(core, m)
+        w.set_fixed(core[:1])
+        w.add_bonds(np.stack([core[:-1], core[1:]], axis=1), cfg.k_bond, cfg.c_bond)
+        reach = int(math.ceil(2.0 * cfg.core_radius / dx)) + 1
+        near = [(int(core[i]), int(core[j])) for i in range(n)
+                for j in range(i + 2, min(n, i + reach + 1))]
+        if near:
+            w.exclude_pairs(near)
+        if cfg.core_bending:
+            inertia = cfg.core_density * cfg.polar_moment * dx * cfg.mass_scaling
+            self._rod = w.add_rod(core, cfg.EI, cfg.GJ, twist_inertia=inertia,
+                                  clamp_direction=self._a, clamp_director=self._frame[1])
+        return core
+
+    def _build_3d(self) -> _Parts:
+        parts = _Parts(core=self._core_3d())
+        cfg = self.config
+        if cfg.sleeve:
+            self._membrane_3d(parts)
+            parts.beads = self._packed_beads_3d()
+        return parts
+
+    def _membrane_3d(self, parts: _Parts) -> None:
+        """Triangulated membrane tube of bonded particles from the fixed base cap to the
+        tip cap (rings of particles rigidly bonded to the last two core nodes); the tube
+        and two fans to the end core nodes are the closed pressure surface."""
+        from .tube import cap_rings, fan, tube_mesh
+
+        cfg = self.config
+        w = self.world
+        rm = cfg.membrane_node_radius_m
+        R = cfg.membrane_radius_m
+        L = cfg.length
+        core = parts.core
+        a = cfg.membrane_spacing_m
+        n_around = max(6, int(math.ceil(2.0 * math.pi * R / a)))
+        n_rings = max(2, int(round(L / (a * math.sqrt(3.0) / 2.0))))
+        mesh = tube_mesh(R, L, n_around, n_rings)
+        m_bead = float(self._bead_mass(np.array([cfg.bead_radius]))[0])
+        m_node = cfg.membrane_node_mass_ratio * m_bead
+        tube = w.add_particles(self._local(*mesh.points.T), rm, density=1000.0)
+        w.set_mass(tube, m_node)
+        # in-plane stretching of a triangular spring net: 2D Young's modulus 2 k / sqrt(3),
+        # so k = sqrt(3)/2 E t for the latex sheet (its Poisson ratio is the net's 1/3)
+        k_mem = math.sqrt(3.0) / 2.0 * cfg.membrane_youngs_modulus * cfg.membrane_thickness
+        c_mem = 2.0 * 0.3 * math.sqrt(k_mem * 0.5 * m_node)
+        w.add_bonds(tube[mesh.edges], k_mem, c_mem)
+        base_ring = tube[mesh.ring(0)]
+        tip_ring = tube[mesh.ring(-1)]
+        # end caps: rings of particles from the core surface out to the tube
+        yz = cap_rings(cfg.core_radius + rm, R, 1.9 * rm)
+        base = w.add_particles(self._local(np.zeros(len(yz)), yz[:, 0], yz[:, 1]), rm,
+                               density=1000.0)
+        tip = w.add_particles(self._local(np.full(len(yz), L), yz[:, 0], yz[:, 1]), rm,
+                              density=1000.0)
+        w.set_mass(np.concatenate([base, tip]), m_node)
+        w.set_fixed(np.concatenate([base, base_ring]))
+        # the tip cap is a rigid plate: its bonds give ~0.1 r_bead under p_max pi R^2
+        cap = np.concatenate([tip, tip_ring])
+        k_cap = max(cfg.k_bond, cfg.p_max * math.pi * R**2 / (0.1 * cfg.bead_radius)
+                    / len(cap))
+        c_cap = 2.0 * 0.1 * math.sqrt(k_cap * m_node)
+        pairs = [(int(core[-1]), int(t)) for t in cap] + [(int(core[-2]), int(t)) for t in cap]
+        # and each cap particle to its nearest neighbours on the cap
+        xc = w.positions[cap]
+        dist = np.linalg.norm(xc[:, None, :] - xc[None, :, :], axis=2)
+        reach = 1.6 * max(1.9 * rm, a)
+        ii, jj = np.nonzero(np.triu(dist < reach, 1))
+        pairs += [(int(cap[i]), int(cap[j])) for i, j in zip(ii, jj, strict=True)]
+        w.add_bonds(pairs, k_cap, c_cap)
+        # closed pressure surface: the tube, and fans from the end core nodes
+        x = w.positions
+        tris = [tube[mesh.triangles],
+                fan(int(core[0]), base_ring, x, -self._a),
+                fan(int(core[-1]), tip_ring, x, self._a)]
+        w.add_pressure_surface(np.concatenate(tris))
+        parts.membrane = tube
+        parts.base_cap = base
+        parts.tip_cap = tip
+        parts.loop = tube
+        self._tube = mesh
+        # true (latex) masses for the weight: tube nodes carry their share of the tube
+        # area, cap nodes the cap's
+        area_node = 2.0 * math.pi * R * L / len(tube)
+        self._light = np.concatenate([tube, base, tip])
+        self._light_true_mass = 930.0 * cfg.membrane_thickness * area_node
+
+    def _packed_beads_3d(self) -> np.ndarray:
+        """Spheres packed without overlaps in the annular sleeve between the core surface
+        and the membrane particles, from cap to cap, at ``packing_fraction`` (volume)."""
+        from .packing import CylindricalShell, PackingError, random_packing
+
+        cfg = self.config
+        rb = cfg.bead_radius
+        spread = cfg.bead_radius_spread
+        rm = cfg.membrane_node_radius_m
+        shell = CylindricalShell(length=cfg.length - 2.0 * rm, inner_radius=cfg.core_radius,
+                                 outer_radius=cfg.membrane_radius_m - rm, x0=rm)
+
+        def radii(rng: np.random.Generator, k: int) -> np.ndarray:
+            return rb * (1.0 + spread * (rng.random(k) - 0.5))
+
+        try:
+            res = random_packing(shell, fraction=cfg.packing_fraction, radii=radii,
+                                 seed=self.seed)
+        except PackingError as err:
+            raise ValueError(
+                f"SegmentConfig.packing_fraction={cfg.packing_fraction!r}: the beads do not "
+                f"fit without overlaps in the {cfg.sleeve_thickness:.4g} m thick 3D sleeve "
+                f"({err}); valid range: below the sleeve's jamming fraction (about 0.55-0.58 "
+                "for two bead layers)") from None
+        ids = self.world.add_particles(self._local(*res.positions.T), res.radii,
+                                       density=1000.0)
+        self.world.set_mass(ids, self._bead_mass(np.asarray(res.radii)))
+        return ids
 
     def _bead_mass(self, r: np.ndarray) -> np.ndarray:
         cfg = self.config
@@ -586,19 +857,20 @@ class Segment:
         tipcap = self.parts.tip_cap
         held = np.concatenate([core_free, tipcap])
         w.set_fixed(held, True)
-        w.set_velocities(held, np.zeros((len(held), 2)))
+        w.set_velocities(held, np.zeros((len(held), self._dim)))
         rate0 = w.damping_rate
         w.damping_rate = max(rate0, 20.0)
         # settle the contacts without loads (the annulus rule overlaps beads: this pushes
         # them apart); gravity and the other loads act from t = 0 on
-        w.set_external_force(np.arange(w.n), np.zeros((w.n, 2)))
+        w.set_external_force(np.arange(w.n), np.zeros((w.n, self._dim)))
         w.run(cfg.relax_time)
         self._apply_loads()
         w.set_fixed(held, False)
         w.set_mass(held, self._inertia_mass[held])
         w.damping_rate = rate0
-        w.set_velocities(np.arange(w.n), np.zeros((w.n, 2)))
-        w.set_angular_velocities(np.arange(w.n), np.zeros(w.n))
+        w.set_velocities(np.arange(w.n), np.zeros((w.n, self._dim)))
+        w.set_angular_velocities(np.arange(w.n), np.zeros((w.n, 3)) if self._dim == 3
+                                 else np.zeros(w.n))
 
     # ------------------------------------------------------------------ time step
     def stable_dt_bound(self) -> float:
@@ -633,6 +905,9 @@ class Segment:
             # (measured limit of a bare 50-element core: 2 sqrt(m / k) within 1 %)
             kb = 16.0 * cfg.EI / cfg.dx**3
             bounds.append(2 * math.sqrt(cfg.node_mass * cfg.mass_scaling / kb))
+            if cfg.dim == 3:  # twist chain: k = GJ / dx on rho J dx (scaled): dx sqrt(rho/G)
+                g = cfg.GJ / cfg.polar_moment
+                bounds.append(cfg.dx * math.sqrt(cfg.core_density * cfg.mass_scaling / g))
         saved = w.contact
         w.contact = cfg.contact_model_at(1.0)
         bounds.append(w.critical_dt)
@@ -642,15 +917,31 @@ class Segment:
     # ------------------------------------------------------------------ loads
     @property
     def tendon_anchor(self) -> np.ndarray:
-        """Tendon anchor point on the base side, m (world frame)."""
+        """Anchor point of the first tendon on the base side, m (world frame)."""
+        return self.tendon_anchors[0]
+
+    @property
+    def tendon_anchors(self) -> np.ndarray:
+        """Anchor point of every tendon, m (world frame), shape (n_tendons, dim): beside
+        the base at ``tendon_offset`` from the axis, along the left normal (2D) or at
+        ``tendon_angles`` from n1 toward n2 (3D). Each tendon pulls the tip node."""
         cfg = self.config
         off = cfg.outer_radius if cfg.tendon_offset is None else cfg.tendon_offset
-        return self._local([0.0], [off])[0]
+        if self._dim == 2:
+            return self._local([0.0], [off])
+        ang = np.asarray(cfg.tendon_angles)
+        return self._local(np.zeros(len(ang)), off * np.cos(ang), off * np.sin(ang))
+
+    @property
+    def n_tendons(self) -> int:
+        """Number of tendons."""
+        return len(self._tensions)
 
     def _apply_loads(self) -> None:
         w = self.world
         w.set_external_force(np.arange(w.n), self.external_forces())
-        w.set_tendon_tension(self._tendon, self._tendon_tension)
+        for q, t in zip(self._tendons, self._tensions, strict=True):
+            w.set_tendon_tension(q, float(t))
 
     def set_vacuum(self, level: float) -> None:
         """Vacuum level in [0, 1] (0 vented, 1 full vacuum)."""
@@ -668,10 +959,10 @@ class Segment:
         return self._vacuum
 
     def set_tip_force(self, force) -> None:
-        """External force on the tip node, N (world frame, 2 components)."""
+        """External force on the tip node, N (world frame, ``dim`` components)."""
         f = np.asarray(force, dtype=float)
-        if f.shape != (2,) or not np.isfinite(f).all():
-            raise ValueError(f"tip force must be 2 finite components, got {force!r}")
+        if f.shape != (self._dim,) or not np.isfinite(f).all():
+            raise ValueError(f"tip force must be {self._dim} finite components, got {force!r}")
         self._tip_force = f.copy()
         self._apply_loads()
 
@@ -684,9 +975,68 @@ class Segment:
         self._apply_loads()
 
     def set_tendon_tension(self, tension: float) -> None:
-        """Tendon tension, N (>= 0), pulling the tip toward :attr:`tendon_anchor`."""
+        """Bend toward :attr:`normal` with tendon tension ``tension``, N (>= 0).
+
+        2D: the tendon pulls the tip toward :attr:`tendon_anchor`. 3D: the tension is
+        shared as ``T_k = T max(0, cos(angle_k - bend_direction))``, whose resultant over
+        the default four tendons (90 degrees apart) is ``T`` toward the bending direction.
+        """
         self._tendon_tension = check_real("tendon tension", tension, 0.0, None)
+        if self._dim == 2:
+            self._tensions[:] = self._tendon_tension
+        else:
+            ang = np.asarray(self.config.tendon_angles)
+            share = np.maximum(0.0, np.cos(ang - self.config.bend_direction))
+            self._tensions[:] = self._tendon_tension * np.where(share > 1e-12, share, 0.0)
         self._apply_loads()
+
+    def set_tip_torque(self, torque: float) -> None:
+        """*3D*: twisting moment on the core's tip edge about its tangent, N m (the core's
+        twist; the membrane and beads follow only through contact friction)."""
+        if self._rod is None:
+            raise ValueError("set_tip_torque needs a 3D segment with core_bending=True")
+        tq = check_real("tip torque", torque)
+        n_edges = self.config.n_core - 1
+        t = np.zeros(n_edges)
+        t[-1] = tq
+        self.world.set_rod_torque(self._rod, t)
+
+    def tip_twist(self) -> float:
+        """*3D*: rotation of the core's tip material frame about the tip tangent relative
+        to the clamp, rad (the sum of the edge twist angles' increments along the rod is
+        the total twist for a straight rod)."""
+        if self._rod is None:
+            raise ValueError("tip_twist needs a 3D segment with core_bending=True")
+        t, m1 = self.world.rod_frames(self._rod)
+        ref = self._frame[1]
+        # angle of the tip director from the clamp director, about the tip tangent
+        # (exact for a straight rod; for a bent one the clamp director is first
+        # parallel-transported along the centreline)
+        from .world import _parallel
+
+        u = ref
+        tprev = self._a
+        for k in range(len(t)):
+            u = _parallel(u, tprev, t[k])
+            tprev = t[k]
+        u = u - (u @ t[-1]) * t[-1]
+        u /= np.linalg.norm(u)
+        return float(math.atan2(np.cross(u, m1[-1]) @ t[-1], u @ m1[-1]))
+
+    def set_tendon_tensions(self, tensions) -> None:
+        """Tension of every tendon, N (>= 0), shape (n_tendons,)."""
+        t = np.asarray(tensions, dtype=float).reshape(-1)
+        if t.shape != self._tensions.shape or not np.isfinite(t).all() or (t < 0).any():
+            raise ValueError(f"tendon tensions must be {self.n_tendons} finite values >= 0 N, "
+                             f"got {tensions!r}")
+        self._tensions[:] = t
+        self._tendon_tension = float(t.max()) if len(t) else 0.0
+        self._apply_loads()
+
+    @property
+    def tendon_tensions(self) -> np.ndarray:
+        """Tension of every tendon, N."""
+        return self._tensions.copy()
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
@@ -709,11 +1059,11 @@ class Segment:
 
     # ------------------------------------------------------------------ observation
     def core_positions(self) -> np.ndarray:
-        """Core node positions, m, shape (n_core, 2)."""
+        """Core node positions, m, shape (n_core, dim)."""
         return self.world.positions[self.parts.core]
 
     def core_velocities(self) -> np.ndarray:
-        """Core node velocities, m/s, shape (n_core, 2)."""
+        """Core node velocities, m/s, shape (n_core, dim)."""
         return self.world.velocities[self.parts.core]
 
     def tip_position(self) -> np.ndarray:
@@ -721,9 +1071,15 @@ class Segment:
         return self.world.positions[self.parts.core[-1]]
 
     def tip_deflection(self) -> float:
-        """Tip displacement transverse to the rest axis (along the left normal), m."""
+        """Tip displacement transverse to the rest axis along :attr:`normal`, m."""
         base = self.world.positions[self.parts.core[0]]
         return float((self.tip_position() - base) @ self._nrm)
+
+    def tip_lateral(self) -> np.ndarray:
+        """Tip displacement across the rest axis in the rest frame, m: (along the left
+        normal,) in 2D, (along n1, along n2) in 3D (see :attr:`SegmentConfig.frame`)."""
+        base = self.world.positions[self.parts.core[0]]
+        return self._frame[1:] @ (self.tip_position() - base)
 
     def external_forces(self) -> np.ndarray:
         """External force on every particle (true weights, payload weight, tip force), N,
@@ -732,6 +1088,21 @@ class Segment:
         f = self._true_mass[:, None] * g[None, :]
         f[int(self.parts.core[-1])] += self._payload * g + self._tip_force
         return f
+
+    @property
+    def dim(self) -> int:
+        """2 (planar slice) or 3."""
+        return self._dim
+
+    @property
+    def frame(self) -> np.ndarray:
+        """Rest frame rows (axis, normal(s)); see :attr:`SegmentConfig.frame`."""
+        return self._frame.copy()
+
+    @property
+    def rod(self) -> int | None:
+        """World index of the 3D core rod (None in 2D or without bending)."""
+        return self._rod
 
     @property
     def mass(self) -> float:
@@ -746,7 +1117,8 @@ class Segment:
 
     @property
     def normal(self) -> np.ndarray:
-        """Left unit normal of the rest axis (the transverse direction)."""
+        """Transverse unit vector of loads and deflections: the left normal of the rest
+        axis (2D); ``cos(bend_direction) n1 + sin(bend_direction) n2`` (3D)."""
         return self._nrm.copy()
 
     def bead_overlaps(self) -> np.ndarray:
@@ -782,7 +1154,7 @@ class Segment:
         """Full state (restoring it replays the same trajectory bit for bit)."""
         return {"world": self.world.get_state(), "vacuum": self._vacuum,
                 "tip_force": self._tip_force.copy(), "payload": self._payload,
-                "tendon": self._tendon_tension}
+                "tendon": self._tendon_tension, "tensions": self._tensions.copy()}
 
     def set_state(self, state: dict) -> None:
         """Restore a state from :meth:`get_state`."""
@@ -791,3 +1163,4 @@ class Segment:
         self._tip_force = state["tip_force"].copy()
         self._payload = state["payload"]
         self._tendon_tension = state["tendon"]
+        self._tensions[:] = state.get("tensions", self._tendon_tension)
