@@ -4,8 +4,10 @@
 Everything runs on one core (``NUMBA_NUM_THREADS=1``, ``numba.set_num_threads(1)``); only
 the stepping is timed, after a warm-up that pays the Numba compile.
 
-1. Segments: simulated seconds per wall second of ``SegmentConfig.proposal()`` (vented)
-   and of the physical default ``SegmentConfig()``, vented (v = 0) and jammed (v = 1 after
+1. Segments: simulated seconds per wall second of ``SegmentConfig.proposal()`` (vented),
+   of the physical default ``SegmentConfig()`` and of the 3D default
+   ``SegmentConfig(dim=3)`` (and, for reference, the 3D default without its mass scaling,
+   vented), vented (v = 0) and jammed (v = 1 after
    a vacuum ramp over 50 ms and 50 ms of settling, both untimed; vented cases get a 50 ms
    untimed warm-up). Each case is timed over ``--duration`` simulated seconds, replayed
    from the same saved state (at least ``--repeats`` times and ``--min-wall`` wall
@@ -449,7 +451,8 @@ def segment_case(name: str, cfg, vacuum: float, duration: float, repeats: int,
     n = w.n
     rates = [nsteps * seg.dt / c for c in chunk_s]
     rec = {
-        "case": name, "vacuum": vacuum, "jamming_model": cfg.jamming_model,
+        "case": name, "dim": cfg.dim, "mass_scaling": cfg.mass_scaling, "vacuum": vacuum,
+        "jamming_model": cfg.jamming_model,
         "dt": seg.dt, "stable_dt_bound": seg.stable_dt_bound(), "dt_safety": cfg.dt_safety,
         "n_particles": n, "n_free": int((~w.fixed).sum()), "n_core": len(seg.parts.core),
         "n_beads": len(seg.parts.beads), "n_membrane": len(seg.parts.membrane),
@@ -476,12 +479,21 @@ def segment_case(name: str, cfg, vacuum: float, duration: float, repeats: int,
 
 
 def segment_benchmark(duration: float, repeats: int, min_wall: float,
-                      max_chunks: int) -> list[dict]:
+                      max_chunks: int, only: list[str] | None = None) -> list[dict]:
     from jamgym.segment import SegmentConfig
 
     cases = [("proposal", SegmentConfig.proposal(), 0.0),
              ("default_vented", SegmentConfig(), 0.0),
-             ("default_jammed", SegmentConfig(), 1.0)]
+             ("default_jammed", SegmentConfig(), 1.0),
+             ("default3d_vented", SegmentConfig(dim=3), 0.0),
+             ("default3d_jammed", SegmentConfig(dim=3), 1.0),
+             ("default3d_vented_unscaled", SegmentConfig(dim=3, mass_scaling=1.0), 0.0)]
+    if only:
+        unknown = set(only) - {c[0] for c in cases}
+        if unknown:
+            raise SystemExit(f"--cases: unknown {sorted(unknown)}; valid: "
+                             + ", ".join(c[0] for c in cases))
+        cases = [c for c in cases if c[0] in only]
     out = []
     for name, cfg, v in cases:
         print(f"  segment {name} ...", file=sys.stderr, flush=True)
@@ -503,6 +515,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--rtol", type=float, default=0.02,
                     help="relative bracket of the largest stable step (0.02)")
     ap.add_argument("--skip-segments", action="store_true")
+    ap.add_argument("--cases", help="comma list of segment cases (default: all): proposal, "
+                    "default_vented, default_jammed, default3d_vented, default3d_jammed, "
+                    "default3d_vented_unscaled")
     ap.add_argument("--skip-rod", action="store_true")
     ap.add_argument("--skip-pyelastica", action="store_true")
     ap.add_argument("--quick", action="store_true",
@@ -529,8 +544,9 @@ def main(argv: list[str] | None = None) -> dict:
         "loadavg_start": granular.loadavg(),
     }
     if not a.skip_segments:
-        result["segments"] = segment_benchmark(a.duration, a.repeats, a.min_wall,
-                                               a.max_chunks)
+        result["segments"] = segment_benchmark(
+            a.duration, a.repeats, a.min_wall, a.max_chunks,
+            a.cases.split(",") if a.cases else None)
     if not a.skip_rod:
         print("  cantilever ...", file=sys.stderr, flush=True)
         result["cantilever"] = rod_benchmark(a.rod_repeats, a.rtol, a.skip_pyelastica)

@@ -321,7 +321,7 @@ def ramp_load(seg: Segment, setter, start, end, duration: float = 0.1,
 
 
 def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
-           sample_dt: float = 5e-4, min_settle: float = 0.0, max_settle: float = 3.0,
+           sample_dt: float = 5e-4, min_settle: float = 0.0, max_settle: float | None = None,
            t_ref: float = 0.2, rel_tol: float = 2e-3, abs_tol: float = 2e-7,
            ke_tol: float = 1e-3, force_tol: float = 1e-4, n_batches: int = 5,
            history: list | None = None) -> Window:
@@ -335,7 +335,8 @@ def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
             period of the ring-down or more).
         sample_dt: tip sampling interval, s.
         min_settle: simulated time before any window may count, s.
-        max_settle: give up (``converged=False``) after this simulated time, s.
+        max_settle: give up (``converged=False``) after this simulated time, s (default
+            ``3 sqrt(mass_scaling)``: mass scaling slows every motion by that factor).
         t_ref: the drift is extrapolated over ``t_ref`` s and must stay within the
             tolerance for ``t_ref`` s of checks in a row.
         rel_tol, abs_tol: drift tolerances (relative to the step, absolute in m).
@@ -355,6 +356,9 @@ def settle(seg: Segment, ref: float | None = None, *, window: float = 0.1,
     n_win = 2 * n_batches * every
     lag = n_win // 2
     n_min = n_win + lag + int(math.ceil(min_settle / h))
+    if max_settle is None:
+        max_settle = 3.0 * math.sqrt(seg.config.mass_scaling)
+    max_settle = check_real("max_settle", max_settle, 0.0, None)
     n_max = max(int(math.ceil(max_settle / h)), n_min)
     n_hold = max(int(math.ceil(t_ref / h)), 1)
     hann = np.sin(np.pi * (np.arange(n_win) + 0.5) / n_win) ** 2

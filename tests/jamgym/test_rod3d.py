@@ -227,8 +227,10 @@ def test_small_tip_load_in_two_planes(plane):
     f = np.zeros(3)
     f[plane] = force
     _load(w, f)
-    relax(w, w1)
+    relax(w, w1, tol=1e-9)  # fully settled (at 1e-6 the creep stops the check ~1e-3 early)
     tip = w.positions[-1]
+    # n = 21: the discretisation's +0.5 / (n - 1)^2 = +1.25e-3 (as the planar core)
+    assert tip[plane] == pytest.approx(force * L**3 / (3 * p["EI"]) * (1 + 1.25e-3), rel=2e-4)
     assert tip[plane] == pytest.approx(force * L**3 / (3 * p["EI"]), rel=0.005)
     assert abs(tip[3 - plane]) < 1e-9 * L
     assert abs(w.rod_twist(rod)).max() < 1e-9

@@ -169,6 +169,7 @@ def test_vacuum_jams_the_3d_sleeve_with_overlaps_below_one_percent():
     ramp_vacuum(seg, 1.0, 0.1)
     seg.run(0.2)
     ov = seg.bead_overlaps()
+    print(f"\n3D default at 80 kPa: bead overlap / r max {ov.max():.4f}, mean {ov.mean():.4f}")
     assert ov.max() <= 0.01, ov.max()
     assert np.isfinite(seg.world.positions).all()
     # the membrane squeezes the sleeve: the enclosed volume shrinks
