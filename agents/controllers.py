@@ -1,24 +1,44 @@
-"""Baseline controllers of ``JamSegment-v0``, with Stable-Baselines3's predictor interface.
+"""Baseline controllers of ``JamSegment-v0`` and ``JamSegment3D-v0``, with
+Stable-Baselines3's predictor interface.
 
 Every controller acts on the observation only (see
-:class:`envs.jam_segment.JamSegmentEnv`): the core centreline and the target centreline,
-``(s, n)`` pairs per free core node in units of ``L``, the node velocities, and the actual
+:class:`envs.jam_segment.JamSegmentEnv` and :class:`envs.jam_segment3d.JamSegment3DEnv`):
+the core centreline and the target centreline, ``(s, n)`` pairs (2D) or ``(s, n1, n2)``
+triples (3D) per free core node in units of ``L``, the node velocities, and the actual
 vacuum. The construction-time parameters that come from the env are its observation
-layout, its control period and a feed-forward map from the target shape to the actuation,
-read from the env's own target shapes (:func:`control_spec`).
+layout, its dimension and tendon directions, its control period and time scale, and a
+feed-forward map from the target shape to the actuation, read from the env's own target
+shapes (:func:`control_spec`).
 
 ``predict(observation, state=None, episode_start=None, deterministic=True)`` takes one
 observation ``(obs_dim,)`` or a batch ``(n_envs, obs_dim)`` and returns float32 actions in
-``[0, 1]^2`` (``[vacuum command, actuation]``) and the controller memory: a float64 array,
-one row per env (one row alone for a single observation), to pass back at the next call.
-Rows whose ``episode_start`` is True, and every row when ``state`` is None, start from the
-initial memory, so :func:`stable_baselines3.common.evaluation.evaluate_policy` and vector
-envs run these controllers exactly like a trained model.
+``[0, 1]^(1 + K)`` (``[vacuum command, actuation]`` in 2D, ``[vacuum command, tendon 1 ..
+tendon K]`` in 3D) and the controller memory: a float64 array, one row per env (one row
+alone for a single observation), to pass back at the next call. Rows whose
+``episode_start`` is True, and every row when ``state`` is None, start from the initial
+memory, so :func:`stable_baselines3.common.evaluation.evaluate_policy` and vector envs run
+these controllers exactly like a trained model.
 
 Registry: :data:`CONTROLLERS` (name -> class) and :func:`make_controller`.
 
 Signs: the tendon bends the segment toward ``+n``; the tracking error is
 ``e = n_target - n`` (units of ``L``), so more actuation reduces a positive error.
+
+3D: the same laws on the lateral plane. The tracking error is the 2-vector
+``e = (n1, n2)_target - (n1, n2)`` of the tip; the controllers compute an actuation vector
+``A`` in that plane (fractions of ``max_actuation``; the feed-forward's magnitude from the
+target's tip offset ``|t|`` through the same map, its direction the target's), and tendon
+``k`` (unit direction ``e_k`` toward its anchor, at ``tendon_angles[k]``) gets
+``T_k = clip(A . e_k, 0, 1)``: the tendons on the side of ``A`` pull, the others are
+slack. Saturation is that map's: the applied ``A`` is the resultant ``sum_k T_k e_k``.
+Magnitudes (the vacuum gate's ``|e|``, the integrator's band) are vector norms. In 2D the
+one tendon's ``e_k`` is ``+1`` and all of this reduces to the scalar laws exactly.
+
+Time: controller times and rates are in seconds of the unscaled segment's dynamics. With
+the env's ``time_scale`` (``sqrt(mass_scaling)`` of the 3D env, 1 in 2D) the controllers
+step by ``control_period / time_scale`` and the observed velocities (over
+``0.1 s x time_scale``) read as ``L`` per such second, so the same parameters mean the
+same behaviour on both envs.
 """
 
 from __future__ import annotations
@@ -33,14 +53,22 @@ from envs.jam_segment import VELOCITY_TIME
 
 __all__ = ["CONTROLLERS", "PID_SETTLING_TIME", "PID_SETTLING_ERROR", "ControlSpec",
            "Controller", "PIDController", "BangBangController", "NeverJamController",
-           "AlwaysJamController", "OpenLoopController", "DEFAULT_FEEDFORWARD", "Obs",
-           "control_spec", "make_controller", "tracking_error"]
+           "AlwaysJamController", "OpenLoopController", "DEFAULT_FEEDFORWARD",
+           "DEFAULT_FEEDFORWARD_3D", "Obs", "control_spec", "make_controller",
+           "tracking_error"]
 
 #: (target tip lateral offset / L, actuation fraction) of the default ``JamSegment-v0``:
 #: the settled vented start (no actuation) and its three targets (0.4, 0.6, 0.8 of 1.5 N),
 #: measured. Used when a controller is built from an observation layout alone.
 DEFAULT_FEEDFORWARD: tuple[tuple[float, float], ...] = (
     (-0.00345, 0.0), (0.0617, 0.4), (0.1366, 0.6), (0.2532, 0.8))
+
+#: (target tip lateral offset |(n1, n2)| / L, resultant tendon fraction) of the default
+#: ``JamSegment3D-v0``: the settled vented start (no actuation) and its three targets
+#: (0.4, 0.6, 0.8 of 4 N toward 30, 150 and 270 degrees), measured. Used when a 3D
+#: controller is built from an observation layout alone.
+DEFAULT_FEEDFORWARD_3D: tuple[tuple[float, float], ...] = (
+    (0.0018, 0.0), (0.1497, 0.4), (0.3493, 0.6), (0.4351, 0.8))
 
 _REQUIRED = ("positions", "velocities", "vacuum", "target")
 
@@ -51,12 +79,19 @@ class ControlSpec:
 
     ``observation_structure``: name -> slice of the observation (the env's attribute);
     ``control_period``: simulated seconds per control step; ``feedforward``: increasing
-    ``(tip lateral offset / L, actuation fraction)`` points of settled vented shapes.
+    ``(tip lateral offset / L, actuation fraction)`` points of settled vented shapes (3D:
+    the offset's magnitude, the resultant fraction); ``dim``: 2 (planar, one tendon toward
+    ``+n``) or 3; ``tendon_angles``: 3D, each tendon's direction in the lateral plane, rad
+    from n1 toward n2 (the env's ``config.tendon_angles``; 2D: one entry, unused);
+    ``time_scale``: the env's, simulated seconds per second of controller time.
     """
 
     observation_structure: dict[str, slice]
     control_period: float = 0.02
     feedforward: tuple[tuple[float, float], ...] = DEFAULT_FEEDFORWARD
+    dim: int = 2
+    tendon_angles: tuple[float, ...] = (0.0,)
+    time_scale: float = 1.0
 
     def __post_init__(self) -> None:
         missing = [k for k in _REQUIRED if k not in self.observation_structure]
@@ -71,6 +106,62 @@ class ControlSpec:
             raise ValueError(f"feedforward={self.feedforward!r} needs at least two points "
                              "with distinct tip offsets")
         object.__setattr__(self, "feedforward", tuple(pts))
+        if self.dim not in (2, 3) or isinstance(self.dim, bool):
+            raise ValueError(f"dim={self.dim!r} must be 2 or 3")
+        ang = tuple(float(a) for a in self.tendon_angles)
+        if not ang or not all(math.isfinite(a) for a in ang) or (self.dim == 2 and
+                                                                  len(ang) != 1):
+            raise ValueError(f"tendon_angles={self.tendon_angles!r} must be finite angles, "
+                             "one per tendon (dim=2: exactly one)")
+        object.__setattr__(self, "tendon_angles", ang)
+        if not (math.isfinite(self.time_scale) and self.time_scale > 0):
+            raise ValueError(f"time_scale={self.time_scale!r} is outside the valid range "
+                             "(0, inf)")
+        sl = self.observation_structure.get("last_action")
+        if sl is not None and sl.stop - sl.start != 1 + len(ang):
+            raise ValueError(f"observation_structure['last_action'] has {sl.stop - sl.start}"
+                             f" entries, but the action of {len(ang)} tendon(s) has "
+                             f"{1 + len(ang)}")
+        if self.dim == 2:
+            e = np.ones((1, 1))
+        else:
+            a = np.asarray(ang)
+            e = np.stack([np.cos(a), np.sin(a)], axis=1)
+        e.setflags(write=False)
+        object.__setattr__(self, "_directions", e)
+
+    @property
+    def n_tendons(self) -> int:
+        """Number of tendons (the action has ``1 + n_tendons`` entries)."""
+        return len(self.tendon_angles)
+
+    @property
+    def directions(self) -> np.ndarray:
+        """Unit direction of each tendon in the lateral plane, ``(K, dim - 1)``."""
+        return self._directions
+
+    def tendon_fractions(self, actuation: np.ndarray) -> np.ndarray:
+        """Tendon fractions ``clip(A . e_k, 0, 1)`` of actuation vectors ``A``
+        ``(n, dim - 1)``, shape ``(n, K)``."""
+        e = self._directions
+        return np.clip((actuation[:, None, :] * e[None, :, :]).sum(axis=2), 0.0, 1.0)
+
+    def saturate(self, actuation: np.ndarray) -> np.ndarray:
+        """The applied actuation: the resultant ``sum_k T_k e_k`` of the tendon fractions
+        (2D: ``clip(a, 0, 1)``), shape ``(n, dim - 1)``."""
+        t = self.tendon_fractions(actuation)
+        return (t[:, :, None] * self._directions[None, :, :]).sum(axis=1)
+
+    def feedforward_vector(self, target_tip: np.ndarray) -> np.ndarray:
+        """Feed-forward actuation vector for target tip lateral offsets ``(n, dim - 1)``
+        (units of ``L``): :meth:`actuation_for` of the offset (2D) or of its magnitude,
+        toward the target's direction (3D)."""
+        t = np.asarray(target_tip, dtype=np.float64)
+        if t.shape[1] == 1:
+            return self.actuation_for(t[:, 0])[:, None]
+        r = np.sqrt((t * t).sum(axis=1))
+        unit = t / np.where(r > 0, r, 1.0)[:, None]
+        return self.actuation_for(r)[:, None] * unit
 
     def actuation_for(self, tip_offset: np.ndarray) -> np.ndarray:
         """Feed-forward actuation fraction for a target tip lateral offset (units of ``L``):
@@ -95,61 +186,119 @@ def _single_env(env: Any) -> Any | None:
     return e if hasattr(e, "observation_structure") else None
 
 
+def _layout(structure: dict[str, slice], dim: int | None,
+            tendon_angles: Any) -> tuple[int, tuple[float, ...]]:
+    """Dimension and tendon angles of an observation layout: as given, else from the size
+    of its ``last_action`` (2 entries: planar; ``1 + K``: 3D with ``K`` tendons evenly
+    spaced from 0, the 3D segment's default)."""
+    sl = structure.get("last_action")
+    k = None if sl is None else sl.stop - sl.start - 1
+    if dim is None:
+        dim = 3 if (tendon_angles is not None and len(tendon_angles) != 1) or \
+            (k is not None and k != 1) else 2
+    if tendon_angles is None:
+        if dim == 2:
+            tendon_angles = (0.0,)
+        else:
+            k = 4 if k is None else k
+            tendon_angles = tuple(2 * math.pi * i / k for i in range(k))
+    return int(dim), tuple(tendon_angles)
+
+
 def control_spec(env_or_structure: Any, *, control_period: float | None = None,
-                 feedforward: Any = None) -> ControlSpec:
+                 feedforward: Any = None, dim: int | None = None,
+                 tendon_angles: Any = None, time_scale: float | None = None) -> ControlSpec:
     """Build the :class:`ControlSpec` of an env, a vector env or an observation layout.
 
     From an env, the feed-forward points are its settled start and its target shapes (tip
-    lateral offset against ``target_actuations``), read through its public
-    ``reset(options={"target_index": j})``; its random generator is restored afterwards,
-    and the env must be reset before use (as always). The first call per process simulates
-    the targets (about 5 s each for the default segment; the env caches them). From a dict
-    (``observation_structure``), :data:`DEFAULT_FEEDFORWARD` and a 0.02 s period are used
-    unless given.
+    lateral offset, 3D its magnitude, against ``target_actuations``), read through its
+    public ``reset(options={"target_index": j})``; its random generator is restored
+    afterwards, and the env must be reset before use (as always). The first call per
+    process simulates the targets (about 5 s each for the default 2D segment, 20 s for the
+    3D one; the env caches them). Dimension, tendon angles and time scale come from the
+    env (``config.dim``, ``config.tendon_angles``, ``time_scale``). From a dict
+    (``observation_structure``): :data:`DEFAULT_FEEDFORWARD` (3D:
+    :data:`DEFAULT_FEEDFORWARD_3D`), a 0.02 s period (3D: 0.1 s) and time scale 1 (3D: 5,
+    the default 3D segment's) unless given; the dimension from the ``last_action`` size
+    (see :func:`_layout`). Keyword arguments override what is read.
     """
     if isinstance(env_or_structure, ControlSpec):
         spec = env_or_structure
         return ControlSpec(spec.observation_structure,
                            spec.control_period if control_period is None else control_period,
-                           spec.feedforward if feedforward is None else feedforward)
+                           spec.feedforward if feedforward is None else feedforward,
+                           spec.dim if dim is None else dim,
+                           spec.tendon_angles if tendon_angles is None else tendon_angles,
+                           spec.time_scale if time_scale is None else time_scale)
     if isinstance(env_or_structure, dict):
+        d, ang = _layout(env_or_structure, dim, tendon_angles)
         return ControlSpec(dict(env_or_structure),
-                           0.02 if control_period is None else float(control_period),
-                           DEFAULT_FEEDFORWARD if feedforward is None else feedforward)
+                           (0.02 if d == 2 else 0.1) if control_period is None
+                           else float(control_period),
+                           (DEFAULT_FEEDFORWARD if d == 2 else DEFAULT_FEEDFORWARD_3D)
+                           if feedforward is None else feedforward, d, ang,
+                           (1.0 if d == 2 else 5.0) if time_scale is None
+                           else float(time_scale))
     env = _single_env(env_or_structure)
     if env is None:
-        structure = None
-        if hasattr(env_or_structure, "get_attr"):
-            structure = env_or_structure.get_attr("observation_structure")[0]
-        else:
-            structure = getattr(env_or_structure, "observation_structure", None)
+        source = env_or_structure
+
+        def attr(name: str, default: Any = None) -> Any:
+            if hasattr(source, "get_attr"):
+                try:
+                    return source.get_attr(name)[0]
+                except (AttributeError, IndexError):
+                    return default
+            return getattr(source, name, default)
+
+        structure = attr("observation_structure")
         if structure is None:
             raise TypeError("make_controller needs a JamSegment env, a vector env of it, or "
                             f"an observation_structure dict, got {type(env_or_structure)!r}")
-        period = getattr(env_or_structure, "control_period", 0.02)
+        cfg = attr("config")
+        if cfg is not None:
+            dim = cfg.dim if dim is None else dim
+            tendon_angles = cfg.tendon_angles if tendon_angles is None else tendon_angles
+        d, ang = _layout(dict(structure), dim, tendon_angles)
+        ts = attr("time_scale", 1.0 if d == 2 else 5.0)
+        period = attr("_period", attr("control_period", 0.02 if d == 2 else 0.1 * ts))
         return ControlSpec(dict(structure),
                            float(period) if control_period is None else control_period,
-                           DEFAULT_FEEDFORWARD if feedforward is None else feedforward)
+                           (DEFAULT_FEEDFORWARD if d == 2 else DEFAULT_FEEDFORWARD_3D)
+                           if feedforward is None else feedforward, d, ang,
+                           float(ts) if time_scale is None else float(time_scale))
     period = float(getattr(env, "_period", getattr(env, "control_period", 0.02)))
+    cfg = getattr(env, "config", None)
+    d, ang = _layout(dict(env.observation_structure),
+                     dim if dim is not None or cfg is None else cfg.dim,
+                     tendon_angles if tendon_angles is not None or cfg is None
+                     else cfg.tendon_angles)
     if feedforward is None:
-        feedforward = _calibrate(env)
+        feedforward = _calibrate(env, d)
+    ts = float(getattr(env, "time_scale", 1.0)) if time_scale is None else float(time_scale)
     return ControlSpec(dict(env.observation_structure),
                        period if control_period is None else float(control_period),
-                       feedforward)
+                       feedforward, d, ang, ts)
 
 
-def _calibrate(env: Any) -> tuple[tuple[float, float], ...]:
+def _calibrate(env: Any, dim: int = 2) -> tuple[tuple[float, float], ...]:
     """Feed-forward points of a single env from its target observations (see control_spec)."""
     sl_pos, sl_tgt = env.observation_structure["positions"], env.observation_structure["target"]
     rng = getattr(env, "_np_random", None)  # Gymnasium's generator: restored afterwards
     rng_state = None if rng is None else rng.bit_generator.state
     rng_seed = getattr(env, "_np_random_seed", None)
+
+    def offset(x: np.ndarray) -> float:  # the tip's lateral offset (3D: its magnitude)
+        if dim == 2:
+            return float(x[-1])
+        return float(np.hypot(float(x[-2]), float(x[-1])))
+
     pts = []
     try:
         for j, frac in enumerate(env.target_actuations):
             obs, _ = env.reset(options={"target_index": j})
-            pts.append((float(obs[sl_tgt][-1]), float(frac)))
-        pts.append((float(obs[sl_pos][-1]), 0.0))
+            pts.append((offset(obs[sl_tgt]), float(frac)))
+        pts.append((offset(obs[sl_pos]), 0.0))
     finally:
         env._np_random = rng
         if rng is not None:
@@ -162,36 +311,74 @@ def _calibrate(env: Any) -> tuple[tuple[float, float], ...]:
         if p[1] > mono[-1][1] and p[0] > mono[-1][0]:
             mono.append(p)
     if len(mono) < 2:
-        return DEFAULT_FEEDFORWARD
+        return DEFAULT_FEEDFORWARD if dim == 2 else DEFAULT_FEEDFORWARD_3D
     return tuple(mono)
 
 
 class Obs(NamedTuple):
-    """A parsed batch of observations (``n`` envs, ``m`` free core nodes)."""
+    """A parsed batch of observations (``n`` envs, ``m`` free core nodes, ``d`` = 2 or 3
+    components: (s, n) or (s, n1, n2))."""
 
-    positions: np.ndarray  # (n, m, 2), units of L
-    velocities: np.ndarray  # (n, m, 2), L/s
+    positions: np.ndarray  # (n, m, d), units of L
+    velocities: np.ndarray  # (n, m, d), L/s (of controller time, see the module docstring)
     vacuum: np.ndarray  # (n,), actual vacuum level
-    target: np.ndarray  # (n, m, 2), units of L
+    target: np.ndarray  # (n, m, d), units of L
+
+
+def _mag(v: np.ndarray) -> np.ndarray:
+    """Magnitudes of lateral vectors ``(n, d)``: ``|v|`` (2D: the absolute value)."""
+    if v.shape[1] == 1:
+        return np.abs(v[:, 0])
+    return np.sqrt((v * v).sum(axis=1))
+
+
+def _lateral_error(obs: Obs, error: str) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`tracking_error` as ``(n, d - 1)`` arrays (one column in 2D)."""
+    if obs.positions.shape[2] == 2:
+        e, rate = tracking_error(obs, error)
+        return e[:, None], rate[:, None]
+    if error == "tip":
+        return (obs.target[:, -1, 1:] - obs.positions[:, -1, 1:], -obs.velocities[:, -1, 1:])
+    if error == "centreline":
+        m = obs.positions.shape[1]
+        w = (np.arange(1, m + 1) / m) ** 2
+        w = (w / (w * w).sum())[None, :, None]
+        return (((obs.target[:, :, 1:] - obs.positions[:, :, 1:]) * w).sum(axis=1),
+                -(obs.velocities[:, :, 1:] * w).sum(axis=1))
+    raise ValueError(f"error={error!r} is not one of 'tip', 'centreline'")
 
 
 class Controller:
     """Base class: the SB3 predictor interface over a vectorised :meth:`_act`.
 
-    Subclasses set :attr:`state_names` (the columns of the memory) and implement
-    ``_act(obs, state) -> actions`` (``(n, 2)``; ``state`` updated in place).
+    Subclasses set :attr:`state_names` (the columns of the memory; those named in
+    :attr:`vector_states` become one column per lateral component in 3D, ``name_n1``,
+    ``name_n2``) and implement ``_act(obs, state) -> actions`` (``(n, 1 + K)``; ``state``
+    updated in place).
     """
 
     state_names: tuple[str, ...] = ()
+    vector_states: tuple[str, ...] = ()
 
     def __init__(self, spec: ControlSpec) -> None:
         if not isinstance(spec, ControlSpec):
             raise TypeError(f"spec must be a ControlSpec, got {type(spec).__name__}")
         self.spec = spec
-        self.dt = float(spec.control_period)
+        self.dt = float(spec.control_period) / spec.time_scale  # s of controller time
         s = spec.observation_structure
         self._sl = {k: s[k] for k in _REQUIRED}
         self.obs_dim = max(sl.stop for sl in s.values())
+        names: list[str] = []
+        self._slices: dict[str, slice] = {}
+        lateral = spec.dim - 1
+        for name in type(self).state_names:
+            k = len(names)
+            if name in self.vector_states and lateral > 1:
+                names += [f"{name}_n{i + 1}" for i in range(lateral)]
+            else:
+                names.append(name)
+            self._slices[name] = slice(k, len(names))
+        self.state_names = tuple(names)
 
     # ------------------------------------------------------------------ memory
     @property
@@ -205,24 +392,35 @@ class Controller:
     def _col(self, name: str) -> int:
         return self.state_names.index(name)
 
+    def _cols(self, name: str) -> slice:
+        """The columns of a vector state (one in 2D)."""
+        return self._slices[name]
+
+    def _action(self, vacuum: np.ndarray, actuation: np.ndarray) -> np.ndarray:
+        """Actions ``(n, 1 + K)`` from vacuum commands and actuation vectors."""
+        return np.concatenate([np.asarray(vacuum, dtype=np.float64)[:, None],
+                               self.spec.tendon_fractions(actuation)], axis=1)
+
     # ------------------------------------------------------------------ interface
     def parse(self, obs: np.ndarray) -> Obs:
         """Split a batch ``(n, obs_dim)`` of observations (see :class:`Obs`)."""
         n = obs.shape[0]
-        return Obs(obs[:, self._sl["positions"]].reshape(n, -1, 2),
-                   obs[:, self._sl["velocities"]].reshape(n, -1, 2) / VELOCITY_TIME,
+        d = self.spec.dim
+        return Obs(obs[:, self._sl["positions"]].reshape(n, -1, d),
+                   obs[:, self._sl["velocities"]].reshape(n, -1, d) / VELOCITY_TIME,
                    obs[:, self._sl["vacuum"]][:, 0],
-                   obs[:, self._sl["target"]].reshape(n, -1, 2))
+                   obs[:, self._sl["target"]].reshape(n, -1, d))
 
     def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
                 episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Actions for one observation ``(obs_dim,)`` or a batch ``(n_envs, obs_dim)``.
 
-        Returns ``(actions, state)``: float32 actions ``(2,)`` or ``(n_envs, 2)`` in
-        ``[0, 1]``, and the memory ``(state_size,)`` or ``(n_envs, state_size)`` to pass
-        back. ``episode_start`` (bool, per env) resets those rows; ``deterministic`` is
-        accepted for compatibility (the controllers are deterministic).
+        Returns ``(actions, state)``: float32 actions ``(1 + K,)`` or ``(n_envs, 1 + K)``
+        in ``[0, 1]`` (``K = 1`` in 2D), and the memory ``(state_size,)`` or
+        ``(n_envs, state_size)`` to pass back. ``episode_start`` (bool, per env) resets
+        those rows; ``deterministic`` is accepted for compatibility (the controllers are
+        deterministic).
         """
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
@@ -255,12 +453,15 @@ class Controller:
 
 
 def tracking_error(obs: Obs, error: str = "tip") -> tuple[np.ndarray, np.ndarray]:
-    """The lateral tracking error ``e`` (units of ``L``) and its rate (``L/s``) per env.
+    """The lateral tracking error ``e`` (units of ``L``) and its rate (``L/s``) per env:
+    ``(n,)`` arrays in 2D, ``(n, 2)`` (the n1 and n2 components) in 3D.
 
     ``"tip"``: ``n_target - n`` at the tip. ``"centreline"``: the least-squares amplitude,
     at the tip, of the lateral error along the mode ``w_i = (i/m)^2`` over the free nodes
     ``i = 1..m`` (equal to the tip error when the error has that shape).
     """
+    if obs.positions.shape[2] == 3:
+        return _lateral_error(obs, error)
     if error == "tip":
         return (obs.target[:, -1, 1] - obs.positions[:, -1, 1], -obs.velocities[:, -1, 1])
     if error == "centreline":
@@ -307,15 +508,17 @@ class _Gated(Controller):
 
     def _gate(self, e: np.ndarray, edot: np.ndarray,
               st: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Update the jam state (columns ``jammed``, ``calm_time``, ``jam_time``); return the
-        jammed mask after this step's decision and the mask of envs that jam at this step."""
+        """Update the jam state (columns ``jammed``, ``calm_time``, ``jam_time``) from the
+        error and its rate ``(n, d)`` (their magnitudes); return the jammed mask after this
+        step's decision and the mask of envs that jam at this step."""
         cj, cc, ct = self._col("jammed"), self._col("calm_time"), self._col("jam_time")
         jammed = st[:, cj] > 0.5
-        calm = (np.abs(e) < self.settle_error) & (np.abs(edot) < self.settle_velocity)
+        e_mag = _mag(e)
+        calm = (e_mag < self.settle_error) & (_mag(edot) < self.settle_velocity)
         st[:, cc] = np.where(~jammed & calm, st[:, cc] + self.dt, 0.0)
         st[:, ct] = np.where(jammed, st[:, ct] + self.dt, 0.0)
         go_jam = ~jammed & (st[:, cc] >= self.settle_time - 1e-9)
-        go_vent = jammed & (np.abs(e) > self.unjam_error)
+        go_vent = jammed & (e_mag > self.unjam_error)
         jammed = (jammed | go_jam) & ~go_vent
         st[:, cj] = jammed
         st[:, ct] = np.where(jammed, st[:, ct], 0.0)
@@ -324,17 +527,19 @@ class _Gated(Controller):
 
     def _held(self, a: np.ndarray, a_jam: np.ndarray, jammed: np.ndarray,
               st: np.ndarray) -> np.ndarray:
-        """The actuation: ``a`` while vented; while jammed ``a_jam`` (the value held at the
-        jam, plus any feedback), kept for ``relax_delay`` s, then scaled down to
-        ``relax_fraction`` of it over ``relax_time`` s (``relax_delay=None``: kept)."""
+        """The actuation (vectors ``(n, d)``): ``a`` while vented; while jammed ``a_jam``
+        (the value held at the jam, plus any feedback), kept for ``relax_delay`` s, then
+        scaled down to ``relax_fraction`` of it over ``relax_time`` s (``relax_delay=None``:
+        kept)."""
+        jam = jammed[:, None]
         if self.relax_delay is None:
-            return np.where(jammed, a_jam, a)
+            return np.where(jam, a_jam, a)
         t = st[:, self._col("jam_time")] - self.relax_delay
         if self.relax_time > 0:
             ramp = np.clip(t / self.relax_time, 0.0, 1.0)
         else:
             ramp = (t >= -1e-9).astype(np.float64)
-        return np.where(jammed, a_jam * (1.0 - (1.0 - self.relax_fraction) * ramp), a)
+        return np.where(jam, a_jam * (1.0 - (1.0 - self.relax_fraction) * ramp)[:, None], a)
 
 
 class PIDController(_Gated):
@@ -375,6 +580,7 @@ class PIDController(_Gated):
     """
 
     state_names = ("integral", "jammed", "calm_time", "jam_time", "hold")
+    vector_states = ("integral", "hold")
 
     def __init__(self, spec: ControlSpec, *, kp: float = 2.0, ki: float = 1.0,
                  kd: float = 0.6, integral_limit: float = 0.3, integral_band: float = 0.03,
@@ -407,30 +613,37 @@ class PIDController(_Gated):
         self.jammed_gain = float(jammed_gain)
 
     def _act(self, obs: Obs, st: np.ndarray) -> np.ndarray:
-        e, edot = tracking_error(obs, self.error)
-        ci, ch = self._col("integral"), self._col("hold")
+        e, edot = _lateral_error(obs, self.error)  # (n, d): d = 1 (2D) or 2 (3D)
+        ci, ch = self._cols("integral"), self._cols("hold")
+        sat = self.spec.saturate
         n = len(e)
         if self.vacuum is None:
             jammed, now = self._gate(e, edot, st)
         else:
             jammed = now = np.zeros(n, dtype=bool)
-        a_ff = self.spec.actuation_for(obs.target[:, -1, 1]) if self.feedforward else \
-            np.zeros(n)
+        a_ff = self.spec.feedforward_vector(obs.target[:, -1, 1:]) if self.feedforward \
+            else np.zeros_like(e)
         # the hold: the PID's steady part (feed-forward + integral), free of P and D noise
-        st[:, ch] = np.where(now, np.clip(a_ff + self.ki * st[:, ci], 0.0, 1.0), st[:, ch])
+        st[:, ch] = np.where(now[:, None], sat(a_ff + self.ki * st[:, ci]), st[:, ch])
         pd = self.kp * e + self.kd * edot
         raw = a_ff + self.ki * st[:, ci] + pd
-        a = np.clip(raw, 0.0, 1.0)
+        a = sat(raw)
         if self.ki > 0:
-            fast = (np.abs(e) >= self.integral_band) & (np.abs(edot) >= self.integral_rate)
-            wind = ((raw >= 1.0) & (e > 0)) | ((raw <= 0.0) & (e < 0)) | fast
+            fast = (_mag(e) >= self.integral_band) & (_mag(edot) >= self.integral_rate)
+            if e.shape[1] == 1:  # saturated in the error's direction
+                r, e1 = raw[:, 0], e[:, 0]
+                wind = ((r >= 1.0) & (e1 > 0)) | ((r <= 0.0) & (e1 < 0)) | fast
+            else:  # the error would push the excess over the saturation further out
+                excess = raw - a
+                excess = np.where(np.abs(excess) > 1e-9, excess, 0.0)
+                wind = ((excess * e).sum(axis=1) > 0) | fast
             lim = self.integral_limit / self.ki
-            st[:, ci] = np.clip(np.where(~jammed & ~wind, st[:, ci] + e * self.dt, st[:, ci]),
-                                -lim, lim)
+            st[:, ci] = np.clip(np.where((~jammed & ~wind)[:, None], st[:, ci] + e * self.dt,
+                                         st[:, ci]), -lim, lim)
         if self.vacuum is not None:
-            return np.stack([np.full(n, self.vacuum), a], axis=1)
-        a_jam = np.clip(st[:, ch] + self.jammed_gain * pd, 0.0, 1.0)
-        return np.stack([self.jam_vacuum * jammed, self._held(a, a_jam, jammed, st)], axis=1)
+            return self._action(np.full(n, self.vacuum), a)
+        a_jam = sat(st[:, ch] + self.jammed_gain * pd)
+        return self._action(self.jam_vacuum * jammed, self._held(a, a_jam, jammed, st))
 
 
 class BangBangController(_Gated):
@@ -447,6 +660,7 @@ class BangBangController(_Gated):
     """
 
     state_names = ("last", "mean", "jammed", "calm_time", "jam_time", "hold")
+    vector_states = ("last", "mean", "hold")
 
     def __init__(self, spec: ControlSpec, *, deadband: float = 0.0, lead: float = 0.1,
                  error: str = "tip", settle_error: float = 0.02, settle_velocity: float = 1.0,
@@ -467,16 +681,21 @@ class BangBangController(_Gated):
         self.deadband, self.lead, self.mean_time = float(deadband), float(lead), float(mean_time)
 
     def _act(self, obs: Obs, st: np.ndarray) -> np.ndarray:
-        e, edot = tracking_error(obs, self.error)
-        cl, cm, ch = self._col("last"), self._col("mean"), self._col("hold")
+        e, edot = _lateral_error(obs, self.error)
+        cl, cm, ch = self._cols("last"), self._cols("mean"), self._cols("hold")
         jammed, now = self._gate(e, edot, st)
-        st[:, ch] = np.where(now, st[:, cm], st[:, ch])
+        st[:, ch] = np.where(now[:, None], st[:, cm], st[:, ch])
         sw = e + self.lead * edot
-        a = np.where(sw > self.deadband, 1.0, np.where(sw < -self.deadband, 0.0, st[:, cl]))
+        if sw.shape[1] == 1:
+            a = np.where(sw > self.deadband, 1.0,
+                         np.where(sw < -self.deadband, 0.0, st[:, cl]))
+        else:  # full actuation toward the switching vector, once outside the deadband
+            mag = _mag(sw)
+            unit = sw / np.where(mag > 0, mag, 1.0)[:, None]
+            a = np.where((mag > self.deadband)[:, None], self.spec.saturate(unit), st[:, cl])
         st[:, cl] = a
         st[:, cm] += (1.0 - math.exp(-self.dt / self.mean_time)) * (a - st[:, cm])
-        return np.stack([self.jam_vacuum * jammed, self._held(a, st[:, ch], jammed, st)],
-                        axis=1)
+        return self._action(self.jam_vacuum * jammed, self._held(a, st[:, ch], jammed, st))
 
 
 class OpenLoopController(Controller):
@@ -515,20 +734,20 @@ class OpenLoopController(Controller):
     def _act(self, obs: Obs, st: np.ndarray) -> np.ndarray:
         t = st[:, 0].copy()  # time of this action from the episode start, s
         st[:, 0] += self.dt
-        a = self.spec.actuation_for(obs.target[:, -1, 1])
+        a = self.spec.feedforward_vector(obs.target[:, -1, 1:])  # (n, d)
         if self.ramp_time > 0:
-            a = a * np.clip((t + self.dt) / self.ramp_time, 0.0, 1.0)
+            a = a * np.clip((t + self.dt) / self.ramp_time, 0.0, 1.0)[:, None]
         if self.jam_time is None:
-            return np.stack([np.zeros_like(t), a], axis=1)
+            return self._action(np.zeros_like(t), a)
         if self.relax_delay is not None:
             tr = t - self.jam_time - self.relax_delay
             if self.relax_time > 0:
                 down = np.clip(tr / self.relax_time, 0.0, 1.0)
             else:
                 down = (tr >= -1e-9).astype(np.float64)
-            a = a * (1.0 - (1.0 - self.relax_fraction) * down)
+            a = a * (1.0 - (1.0 - self.relax_fraction) * down)[:, None]
         u = self.jam_vacuum * (t >= self.jam_time - 1e-9)
-        return np.stack([u, a], axis=1)
+        return self._action(u, a)
 
 
 class NeverJamController(OpenLoopController):

@@ -1,4 +1,5 @@
-"""``jamgym evaluate``: run controllers (or a trained PPO policy) on ``JamSegment-v0``.
+"""``jamgym evaluate``: run controllers (or a trained PPO policy) on ``JamSegment-v0`` (or
+``JamSegment3D-v0``: ``--env``).
 
 Python: :func:`evaluate` (one agent) and :func:`evaluate_agents` (several, one table).
 Episode ``i`` is reset with seed ``seed + i`` for every agent, so agents meet the same
@@ -102,6 +103,12 @@ def _run_batch(venv: Any, predictor: Any, seeds: list[int],
     k = len(seeds)
     obs, info = venv.reset(seed=list(seeds))
     structure = getattr(venv, "observation_structure", None)
+    dim = 2
+    if hasattr(venv, "get_attr"):
+        try:
+            dim = int(venv.get_attr("config")[0].dim)
+        except (AttributeError, IndexError):
+            dim = 2
     if structure is None and record:
         from agents.controllers import control_spec
 
@@ -167,6 +174,7 @@ def _run_batch(venv: Any, predictor: Any, seeds: list[int],
     if trace is not None:
         out_trace = {key: np.asarray(v) for key, v in trace.items()}
         out_trace["observation_structure"] = structure
+        out_trace["dim"] = dim
         out_trace["seed"] = int(seeds[0])
         out_trace["payload_step"] = episodes[0]["payload_step"]
     return episodes, out_trace
@@ -182,16 +190,18 @@ def _summary(values: list[float]) -> tuple[float, float, float]:
 def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None,
              num_envs: int = 1, progress: bool = True, *, model: str | None = None,
              params: dict[str, Any] | None = None, record: bool = False,
-             name: str | None = None) -> dict[str, Any]:
+             name: str | None = None, env_id: str = "JamSegment-v0") -> dict[str, Any]:
     """Evaluate one agent on ``episodes`` episodes (episode ``i``: reset seed ``seed + i``).
 
     ``agent``: a controller name, ``"ppo"`` (with ``model``) or a predictor object (see
-    :func:`make_agent`; ``params`` go to the controller). ``env_kwargs``: arguments of
-    ``JamSegment-v0``. ``num_envs``: episodes per batch (results do not depend on it).
+    :func:`make_agent`; ``params`` go to the controller). ``env_id``: ``"JamSegment-v0"``
+    or ``"JamSegment3D-v0"``; ``env_kwargs``: its arguments. ``num_envs``: episodes per
+    batch (results do not depend on it).
     ``record``: also return ``"trace"``, the step-by-step record of episode 0 (observations,
     actions, vacuum, errors) for :func:`plot_episode`.
 
-    Returns a dict: ``agent``, ``episodes``, ``seeds``, ``env_kwargs``, ``mean_return``,
+    Returns a dict: ``agent``, ``episodes``, ``seeds``, ``env_id``, ``env_kwargs``,
+    ``mean_return``,
     ``std_return`` (sample standard deviation), ``stderr_return``, ``returns``, for each
     metric of the module docstring ``mean_<metric>`` and ``std_<metric>``,
     ``unstable_count``, and ``per_episode`` (one dict per episode).
@@ -209,7 +219,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     label = name if name is not None else (agent if isinstance(agent, str)
                                            else type(agent).__name__)
     k = min(num_envs, episodes)
-    venvs: dict[int, Any] = {k: make_vector_env(k, **kwargs)}
+    venvs: dict[int, Any] = {k: make_vector_env(k, env_id=env_id, **kwargs)}
     predictor = make_agent(agent, venvs[k], model=model, params=params)
     per_episode: list[dict[str, Any]] = []
     trace = None
@@ -220,7 +230,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
             seeds = [seed + i for i in range(start, min(start + k, episodes))]
             n = len(seeds)
             if n not in venvs:
-                venvs[n] = make_vector_env(n, **kwargs)
+                venvs[n] = make_vector_env(n, env_id=env_id, **kwargs)
             eps, tr = _run_batch(venvs[n], predictor, seeds, record and start == 0)
             per_episode += eps
             trace = tr if tr is not None else trace
@@ -233,7 +243,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     mean, std, stderr = _summary(returns)
     result: dict[str, Any] = {
         "agent": label, "episodes": episodes, "seeds": [seed + i for i in range(episodes)],
-        "env_kwargs": _to_jsonable(kwargs), "num_envs": num_envs,
+        "env_id": env_id, "env_kwargs": _to_jsonable(kwargs), "num_envs": num_envs,
         "mean_return": mean, "std_return": std, "stderr_return": stderr, "returns": returns,
     }
     if isinstance(agent, str) and agent != "ppo":
@@ -255,7 +265,8 @@ def evaluate_agents(agents: list[Any], episodes: int, seed: int,
                     env_kwargs: dict[str, Any] | None = None, num_envs: int = 1,
                     progress: bool = True, *, model: str | None = None,
                     params: dict[str, dict[str, Any]] | None = None,
-                    record: bool = False) -> dict[str, dict[str, Any]]:
+                    record: bool = False,
+                    env_id: str = "JamSegment-v0") -> dict[str, dict[str, Any]]:
     """:func:`evaluate` each agent on the same seeds; ``{name: result}`` in order.
     ``params``: controller name -> its constructor parameters."""
     out: dict[str, dict[str, Any]] = {}
@@ -263,7 +274,7 @@ def evaluate_agents(agents: list[Any], episodes: int, seed: int,
         label = agent if isinstance(agent, str) else type(agent).__name__
         out[label] = evaluate(agent, episodes, seed, env_kwargs, num_envs, progress,
                               model=model, params=(params or {}).get(label), record=record,
-                              name=label)
+                              name=label, env_id=env_id)
     return out
 
 
@@ -316,7 +327,9 @@ def write_results(results: dict[str, dict[str, Any]], out_dir: str | Path) -> tu
 def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Path:
     """PNG of one recorded episode (``evaluate(..., record=True)["trace"]``): target and
     actual centreline at a few times, the tip's lateral offset against its target, the shape
-    error and payload deflection, and the vacuum (command, actual) and actuation."""
+    error and payload deflection, and the vacuum (command, actual) and actuation. 3D
+    (``trace["dim"] == 3``): the centreline's lateral offset along the target tip's
+    direction, the tip's n1 and n2, and every tendon."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -324,12 +337,18 @@ def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Pa
     from matplotlib.figure import Figure
 
     s = trace["observation_structure"]
+    dim = int(trace.get("dim", 2))
     obs = np.asarray(trace["obs"])
     n_steps = len(obs) - 1
-    pos = obs[:, s["positions"]].reshape(len(obs), -1, 2)
-    tgt = obs[0, s["target"]].reshape(-1, 2)
+    pos = obs[:, s["positions"]].reshape(len(obs), -1, dim)
+    tgt = obs[0, s["target"]].reshape(-1, dim)
     t = np.asarray(trace["time"], dtype=float)
-    act = np.asarray(trace["action"]).reshape(-1, 2)
+    act = np.asarray(trace["action"]).reshape(n_steps, -1)
+    if dim == 3:  # (s, lateral offset along the target tip's direction)
+        u = tgt[-1, 1:] / max(float(np.linalg.norm(tgt[-1, 1:])), 1e-12)
+        pos = np.stack([pos[..., 0], pos[..., 1:] @ u], axis=-1)
+        tips_3d, tgt_tip_3d = obs[:, s["positions"]].reshape(len(obs), -1, 3)[:, -1], tgt[-1]
+        tgt = np.stack([tgt[:, 0], tgt[:, 1:] @ u], axis=-1)
     fig = Figure(figsize=(11, 7.5), dpi=100)
     FigureCanvasAgg(fig)
     axs = fig.subplots(2, 2)
@@ -341,7 +360,8 @@ def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Pa
         ax.plot(np.r_[0.0, pos[k, :, 0]], np.r_[0.0, pos[k, :, 1]], "-",
                 color=cmap(j / max(len(snaps) - 1, 1)), label=f"t = {t[k]:.2f} s")
     ax.set_xlabel("axial s / L (from the base)")
-    ax.set_ylabel("lateral n / L (scale exaggerated)")
+    ax.set_ylabel("lateral n / L (scale exaggerated)" if dim == 2 else
+                  "lateral / L along the target tip's direction")
     ax.set_title("centreline")
     ax.legend(fontsize=7, loc="upper left")
     pay_t = None
@@ -349,8 +369,14 @@ def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Pa
     if hung.any():
         pay_t = t[int(np.argmax(hung))]
     ax = axs[0, 1]
-    ax.plot(t, pos[:, -1, 1], label="tip n / L")
-    ax.axhline(tgt[-1, 1], color="k", ls="--", lw=1, label="target tip n / L")
+    if dim == 2:
+        ax.plot(t, pos[:, -1, 1], label="tip n / L")
+        ax.axhline(tgt[-1, 1], color="k", ls="--", lw=1, label="target tip n / L")
+    else:
+        for c, name in ((1, "n1"), (2, "n2")):
+            line, = ax.plot(t, tips_3d[:, c], label=f"tip {name} / L")
+            ax.axhline(tgt_tip_3d[c], color=line.get_color(), ls="--", lw=1,
+                       label=f"target tip {name} / L")
     ax.plot(t, pos[:, -1, 0] - pos[0, -1, 0], label="tip s - s(0) / L")
     ax.set_title("tip trajectory")
     ax = axs[1, 0]
@@ -361,7 +387,11 @@ def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Pa
     ta = t[1:]
     ax.step(ta, act[:, 0], where="post", label="vacuum command")
     ax.plot(t, trace["vacuum"], label="vacuum (actual)")
-    ax.step(ta, act[:, 1], where="post", label="actuation")
+    if act.shape[1] == 2:
+        ax.step(ta, act[:, 1], where="post", label="actuation")
+    else:
+        for k in range(1, act.shape[1]):
+            ax.step(ta, act[:, k], where="post", label=f"tendon {k}")
     ax.set_ylim(-0.05, 1.05)
     ax.set_title("inputs")
     for ax in (axs[0, 1], axs[1, 0], axs[1, 1]):
@@ -379,7 +409,8 @@ def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Pa
 
 def record_video(agent: Any, seed: int, path: str | Path,
                  env_kwargs: dict[str, Any] | None = None, *, model: str | None = None,
-                 params: dict[str, Any] | None = None, fps: int | None = None) -> Path:
+                 params: dict[str, Any] | None = None, fps: int | None = None,
+                 env_id: str = "JamSegment-v0") -> Path:
     """GIF of one episode (reset seed ``seed``) from the env's ``rgb_array`` frames,
     written with matplotlib's ``PillowWriter``."""
     import gymnasium
@@ -392,7 +423,7 @@ def record_video(agent: Any, seed: int, path: str | Path,
 
     import jamgym  # noqa: F401  (registers the ids)
 
-    env = gymnasium.make("JamSegment-v0", render_mode="rgb_array", **(env_kwargs or {}))
+    env = gymnasium.make(env_id, render_mode="rgb_array", **(env_kwargs or {}))
     try:
         predictor = make_agent(agent, env, model=model, params=params)
         obs, _ = env.reset(seed=seed)
@@ -438,10 +469,15 @@ def _run(args: argparse.Namespace) -> int:
     agents = list(dict.fromkeys(agents))
     if "ppo" in agents and args.model is None:
         raise SystemExit("jamgym evaluate: --agent ppo needs --model PATH")
-    from agents.train import parse_env_kwargs  # the training command's parser (no torch)
+    # the training command's parsers (no torch)
+    from agents.train import ENV_ID, parse_env_kwargs, run_config
 
+    env_id = args.env
+    if env_id is None:  # a trained policy's own env, else the default
+        cfg = run_config(args.model) if args.model is not None else None
+        env_id = (cfg or {}).get("env_id", ENV_ID)
     try:
-        env_kwargs = parse_env_kwargs(args.env_kwargs)
+        env_kwargs = parse_env_kwargs(args.env_kwargs, env_id)
     except (TypeError, ValueError) as err:
         raise SystemExit(f"jamgym evaluate: --env-kwargs: {err}") from None
     params = json.loads(args.params) if args.params else {}
@@ -449,8 +485,8 @@ def _run(args: argparse.Namespace) -> int:
         raise SystemExit("--params must be a JSON object {agent: {parameter: value}}")
     results = evaluate_agents(agents, args.episodes, args.seed, env_kwargs, args.num_envs,
                               progress=not args.no_progress, model=args.model, params=params,
-                              record=args.plot)
-    print(f"{args.episodes} episodes per agent, reset seeds {args.seed}.."
+                              record=args.plot, env_id=env_id)
+    print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
     print(format_table(results))
     jpath, cpath = write_results(results, args.out)
@@ -462,15 +498,18 @@ def _run(args: argparse.Namespace) -> int:
             print(f"wrote {p}")
         if args.video:
             p = record_video(name, args.seed, Path(args.out) / f"episode_{name}.gif",
-                             env_kwargs, model=args.model, params=params.get(name))
+                             env_kwargs, model=args.model, params=params.get(name),
+                             env_id=env_id)
             print(f"wrote {p}")
     return 0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register the ``evaluate`` subcommand."""
-    p = sub.add_parser("evaluate", help="evaluate controllers or a PPO policy on JamSegment-v0",
-                       description=__doc__.split("\n\n")[0])
+    p = sub.add_parser("evaluate", help="evaluate controllers or a PPO policy on JamSegment-v0 "
+                       "(or --env)", description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", choices=["JamSegment-v0", "JamSegment3D-v0"], default=None,
+                   help="environment id (default: the --model run's, else JamSegment-v0)")
     p.add_argument("--agent", action="append", required=True,
                    choices=list(AGENTS) + ["all"],
                    help="agent to evaluate (repeat for several; 'all': every controller, and "
@@ -483,7 +522,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="out/evaluate",
                    help="output folder (results.json, results.csv, plots)")
     p.add_argument("--env-kwargs", default=None,
-                   help='JamSegment-v0 arguments as JSON, e.g. \'{"episode_length": 20}\'')
+                   help='the env\'s arguments as JSON, e.g. \'{"episode_length": 20}\'')
     p.add_argument("--params", default=None,
                    help='controller parameters as JSON, e.g. \'{"pid": {"kp": 2.0}}\'')
     p.add_argument("--plot", action="store_true", help="PNG of the first episode per agent")

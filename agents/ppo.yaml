@@ -85,3 +85,43 @@ JamSegment-v0:
   eval_freq: 10000
   eval_episodes: 8
   checkpoint_freq: 10000
+
+# Budget: the 3D segment is dearer per control step than the planar one: its default
+# control step is 0.1 s of physics (0.02 s x time_scale 5, see envs/jam_segment3d.py),
+# about 1.7 env steps/s per core at half vacuum (2.6 vented; ~3-5 on 2 cores with the
+# native vector env), against 8.6 for JamSegment-v0 measured alongside: 5x dearer. The
+# default run is half the 2D run's steps, ~25k: about 2 hours on a 2-core laptop. Episodes are the 2D env's 100 control steps (10
+# simulated s, the same dynamics per episode as in 2D); per-step rewards about -0.05 to
+# -0.5.
+JamSegment3D-v0:
+  # ~250 episodes; the first rollout boundary at or after it is 25088 steps
+  n_timesteps: 25000
+  # 4 envs keep 2 cores busy in the native vector env (as in 2D)
+  n_envs: 4
+  # 128 steps per env = 512 steps (~5 episodes) per update: 49 PPO updates in the budget
+  # (256 x 4 would leave only 24); 128 > the 100-step episode, so most advantages are
+  # still computed over whole episodes
+  n_steps: 128
+  # 8 minibatches of 64, 10 epochs: 80 gradient steps per expensive update
+  batch_size: 64
+  n_epochs: 10
+  # horizon 1 / (1 - gamma) = 100 steps = one episode, as in 2D (the vacuum lag, 0.75 s,
+  # is again 7.5 steps)
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  ent_coef: 0.0
+  policy_kwargs:
+    # the observation has 187 entries (3 components per node), the action 5
+    net_arch: {pi: [64, 64], vf: [64, 64]}
+    # std exp(-1) = 0.37 in [-1, 1] units, as in 2D; the fresh policy starts at half
+    # vacuum and half of every tendon (a straight pull along the axis, no bend)
+    log_std_init: -1.0
+  normalize:
+    norm_obs: true
+    norm_reward: true
+  # evaluations at 0, ~8k, ~16k, ~24k steps and the end, 8 episodes each (800 env steps,
+  # ~3-4 min); checkpoints every ~4k steps (~15-20 min of training)
+  eval_freq: 8000
+  eval_episodes: 8
+  checkpoint_freq: 4000

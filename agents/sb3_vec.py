@@ -1,4 +1,5 @@
-"""A Stable-Baselines3 ``VecEnv`` over a Gymnasium vector env of ``JamSegment-v0``.
+"""A Stable-Baselines3 ``VecEnv`` over a Gymnasium vector env of ``JamSegment-v0`` or
+``JamSegment3D-v0`` (any ``Box`` action shape).
 
 :class:`GymVecEnvAdapter` steps a Gymnasium ``VectorEnv`` (``SAME_STEP`` autoreset, as
 :func:`envs.vector.make_vector_env` makes it) in one call per step, without a Python process
@@ -201,11 +202,12 @@ class GymVecEnvAdapter(VecEnv):
 
 
 def make_sb3_vec_env(n_envs: int, *, rescale_actions: bool = False,
-                     **env_kwargs: Any) -> GymVecEnvAdapter:
-    """``n_envs`` copies of ``JamSegment-v0`` (``env_kwargs``) as an SB3 ``VecEnv``, over
-    :func:`envs.vector.make_vector_env` in ``SAME_STEP`` autoreset mode."""
+                     env_id: str = "JamSegment-v0", **env_kwargs: Any) -> GymVecEnvAdapter:
+    """``n_envs`` copies of ``env_id`` (``JamSegment-v0`` or ``JamSegment3D-v0``;
+    ``env_kwargs``) as an SB3 ``VecEnv``, over :func:`envs.vector.make_vector_env` in
+    ``SAME_STEP`` autoreset mode."""
     from envs.vector import make_vector_env
 
     venv = make_vector_env(n_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
-                           **env_kwargs)
+                           env_id=env_id, **env_kwargs)
     return GymVecEnvAdapter(venv, rescale_actions=rescale_actions)

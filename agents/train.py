@@ -1,4 +1,5 @@
-"""``jamgym train ppo``: Stable-Baselines3 PPO on the batched ``JamSegment-v0`` vector env.
+"""``jamgym train ppo``: Stable-Baselines3 PPO on the batched ``JamSegment-v0`` (or
+``JamSegment3D-v0``, ``--env``) vector env.
 
 The training env is :func:`envs.vector.make_vector_env` (``SAME_STEP`` autoreset) seen
 through :class:`agents.sb3_vec.GymVecEnvAdapter`, wrapped in ``VecMonitor`` and
@@ -58,9 +59,12 @@ import numpy as np
 
 __all__ = ["train", "load_policy", "resolve_hyperparams", "PolicyPredictor", "TrainConfigError",
            "run_config", "env_kwargs_of", "plot_learning_curve", "ENV_ID", "EVAL_SEED_BASE",
-           "HYPERPARAMS_FILE", "add_parser", "parse_env_kwargs"]
+           "HYPERPARAMS_FILE", "add_parser", "parse_env_kwargs", "ENV_IDS"]
 
+#: the default env id
 ENV_ID = "JamSegment-v0"
+#: the env ids that train (each with its section in agents/ppo.yaml; = envs.vector.ENV_IDS)
+ENV_IDS = ("JamSegment-v0", "JamSegment3D-v0")
 #: evaluation episode ``i`` is reset with seed ``EVAL_SEED_BASE + i``
 EVAL_SEED_BASE = 10_000
 #: resumed runs reseed their envs above this (disjoint from training and evaluation seeds)
@@ -242,11 +246,11 @@ def _sections(data: Any, env_id: str, where: str) -> dict[str, Any]:
         return {}
     if not isinstance(data, Mapping):
         raise TypeError(f"{where} must be a mapping, got {type(data).__name__}")
-    if "default" in data or env_id in data:
-        extra = set(data) - {"default", env_id}
+    if "default" in data or any(k in data for k in ENV_IDS):
+        extra = set(data) - {"default", *ENV_IDS}
         if extra:
             raise ValueError(f"{where}: sections {sorted(map(str, extra))} are not valid "
-                             f"(valid: 'default', {env_id!r})")
+                             f"(valid: 'default', {', '.join(map(repr, ENV_IDS))})")
         out = _merge({}, data.get("default") or {}, f"{where} [default]")
         return _merge(out, data.get(env_id) or {}, f"{where} [{env_id}]")
     return _merge({}, data, where)
@@ -294,10 +298,24 @@ def _ppo_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
 
 
 # ====================================================================== env kwargs
-def _env_parameters() -> dict[str, inspect.Parameter]:
+def _check_env_id(env_id: Any) -> str:
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env_id={env_id!r} is not one of {', '.join(map(repr, ENV_IDS))}")
+    return env_id
+
+
+def _env_class(env_id: str) -> type:
+    if _check_env_id(env_id) == "JamSegment3D-v0":
+        from envs.jam_segment3d import JamSegment3DEnv
+
+        return JamSegment3DEnv
     from envs.jam_segment import JamSegmentEnv
 
-    params = inspect.signature(JamSegmentEnv.__init__).parameters
+    return JamSegmentEnv
+
+
+def _env_parameters(env_id: str = ENV_ID) -> dict[str, inspect.Parameter]:
+    params = inspect.signature(_env_class(env_id).__init__).parameters
     return {k: p for k, p in params.items() if k != "self"}
 
 
@@ -311,7 +329,8 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def _normalise_env_kwargs(env_kwargs: Mapping[str, Any] | str | None) -> dict[str, Any]:
+def _normalise_env_kwargs(env_kwargs: Mapping[str, Any] | str | None,
+                          env_id: str = ENV_ID) -> dict[str, Any]:
     """Env kwargs (a mapping or a JSON object string) in plain JSON/YAML form; a
     ``SegmentConfig`` becomes the dict of its fields."""
     if env_kwargs is None:
@@ -323,11 +342,11 @@ def _normalise_env_kwargs(env_kwargs: Mapping[str, Any] | str | None) -> dict[st
             raise ValueError(f"env_kwargs={env_kwargs!r} is not valid JSON: {err}") from None
     if not isinstance(env_kwargs, Mapping):
         raise TypeError(f"env_kwargs must be a JSON object / mapping, got {env_kwargs!r}")
-    valid = _env_parameters()
+    valid = _env_parameters(env_id)
     out: dict[str, Any] = {}
     for key, value in env_kwargs.items():
         if key not in valid:
-            raise ValueError(f"env_kwargs key {key!r} is not a JamSegment-v0 argument "
+            raise ValueError(f"env_kwargs key {key!r} is not a {env_id} argument "
                              f"(valid: {', '.join(valid)})")
         if key == "config" and dataclasses.is_dataclass(value):
             value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)
@@ -358,11 +377,13 @@ def _make_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def parse_env_kwargs(env_kwargs: Mapping[str, Any] | str | None) -> dict[str, Any]:
-    """``JamSegment-v0`` arguments from a mapping or a JSON object string (as the command
-    lines take them: ``config`` as a dict of ``SegmentConfig`` fields, lists as tuples),
-    checked against the env's parameters; ready for ``gymnasium.make``."""
-    return _make_env_kwargs(_normalise_env_kwargs(env_kwargs))
+def parse_env_kwargs(env_kwargs: Mapping[str, Any] | str | None,
+                     env_id: str = ENV_ID) -> dict[str, Any]:
+    """``env_id`` arguments (default ``JamSegment-v0``) from a mapping or a JSON object
+    string (as the command lines take them: ``config`` as a dict of ``SegmentConfig``
+    fields, lists as tuples), checked against the env's parameters; ready for
+    ``gymnasium.make``."""
+    return _make_env_kwargs(_normalise_env_kwargs(env_kwargs, env_id))
 
 
 # ====================================================================== run files
@@ -498,6 +519,7 @@ class _Plan:
     env_kwargs: dict[str, Any]
     hp: dict[str, Any]
     resume_step: int | None = None  # checkpoint step when resuming
+    env_id: str = ENV_ID
     config: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
@@ -515,12 +537,13 @@ def _versions() -> dict[str, str]:
 
 
 def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_freq,
-              eval_episodes, checkpoint_freq) -> _Plan:
+              eval_episodes, checkpoint_freq, env_id=ENV_ID) -> _Plan:
     from jamgym._checks import check_int
 
+    env_id = _check_env_id(env_id)
     if timesteps is not None:
         check_int("timesteps", timesteps, 1, None)
-    hp = resolve_hyperparams(hyperparams, n_envs=n_envs, eval_freq=eval_freq,
+    hp = resolve_hyperparams(hyperparams, env_id=env_id, n_envs=n_envs, eval_freq=eval_freq,
                              eval_episodes=eval_episodes, checkpoint_freq=checkpoint_freq,
                              n_timesteps=timesteps)
     try:
@@ -529,18 +552,19 @@ def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_fr
         raise ValueError(f"{err}: the training seeds seed + i (i < n_envs={hp['n_envs']}) "
                          f"stay below the held-out evaluation seeds {EVAL_SEED_BASE} + i") \
             from None
-    kw = _normalise_env_kwargs(env_kwargs)
+    kw = _normalise_env_kwargs(env_kwargs, env_id)
     _make_env_kwargs(kw)  # checks the config fields early
     if out_dir is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        out_dir = Path("out") / "runs" / f"ppo_{ENV_ID}_seed{seed}_{stamp}"
+        out_dir = Path("out") / "runs" / f"ppo_{env_id}_seed{seed}_{stamp}"
     run = Path(out_dir)
     if (run / _CONFIG).exists():
         raise ValueError(f"out_dir={str(run)!r} already holds a run ({_CONFIG}): resume it "
                          "with --resume, or choose another --out")
     if run.exists() and (not run.is_dir() or any(run.iterdir())):
         raise ValueError(f"out_dir={str(run)!r} exists and is not an empty directory")
-    return _Plan(run_dir=run, timesteps=hp["n_timesteps"], seed=seed, env_kwargs=kw, hp=hp)
+    return _Plan(run_dir=run, timesteps=hp["n_timesteps"], seed=seed, env_kwargs=kw, hp=hp,
+                 env_id=env_id)
 
 
 def _plan_resume(resume, timesteps, given: dict[str, Any]) -> _Plan:
@@ -564,9 +588,10 @@ def _plan_resume(resume, timesteps, given: dict[str, Any]) -> _Plan:
     target = int(cfg["timesteps"])
     if timesteps is not None:
         target = check_int("timesteps", timesteps, step + 1, None)
-    kw = _normalise_env_kwargs(cfg.get("env_kwargs") or {})
+    env_id = _check_env_id(cfg.get("env_id", ENV_ID))
+    kw = _normalise_env_kwargs(cfg.get("env_kwargs") or {}, env_id)
     return _Plan(run_dir=run, timesteps=target, seed=int(cfg["seed"]), env_kwargs=kw, hp=hp,
-                 resume_step=step, config=cfg)
+                 resume_step=step, config=cfg, env_id=env_id)
 
 
 # ====================================================================== callbacks
@@ -704,12 +729,13 @@ def _make_envs(plan: _Plan):
     kw = _make_env_kwargs(plan.env_kwargs)
     norm = hp["normalize"]
     train_env = VecMonitor(make_sb3_vec_env(hp["n_envs"], rescale_actions=hp["rescale_actions"],
-                                            **kw))
+                                            env_id=plan.env_id, **kw))
     eval_env = None
     if hp["eval_freq"] > 0:
         n_eval = min(hp["eval_episodes"], MAX_EVAL_ENVS)
         eval_env = VecNormalize(
-            VecMonitor(make_sb3_vec_env(n_eval, rescale_actions=hp["rescale_actions"], **kw)),
+            VecMonitor(make_sb3_vec_env(n_eval, rescale_actions=hp["rescale_actions"],
+                                        env_id=plan.env_id, **kw)),
             training=False, norm_obs=norm.get("norm_obs", True), norm_reward=False,
             clip_obs=norm.get("clip_obs", 10.0), gamma=hp["gamma"])
     return train_env, eval_env
@@ -759,7 +785,7 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
             run.mkdir(parents=True, exist_ok=True)
             import yaml
 
-            config = {"algo": "ppo", "env_id": ENV_ID, "timesteps": plan.timesteps,
+            config = {"algo": "ppo", "env_id": plan.env_id, "timesteps": plan.timesteps,
                       "seed": plan.seed, "n_envs": hp["n_envs"], "env_kwargs": plan.env_kwargs,
                       "hyperparams": hp,
                       "training_seeds": [plan.seed + i for i in range(hp["n_envs"])],
@@ -832,13 +858,15 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
           hyperparams: Mapping[str, Any] | str | os.PathLike | None = None,
           eval_freq: int | None = None, eval_episodes: int | None = None,
           checkpoint_freq: int | None = None, *, progress: bool = False, verbose: int = 0,
-          callback: Any = None, command: str | None = None) -> Path:
-    """Train PPO on ``JamSegment-v0``; returns the run directory.
+          callback: Any = None, command: str | None = None,
+          env_id: str | None = None) -> Path:
+    """Train PPO on ``env_id`` (``"JamSegment-v0"``, the default, or ``"JamSegment3D-v0"``;
+    its section of ``agents/ppo.yaml``); returns the run directory.
 
     ``timesteps``: total env steps (default: the YAML's ``n_timesteps``); ``n_envs``,
     ``eval_freq``, ``eval_episodes``, ``checkpoint_freq`` override the YAML; ``seed``
     (default 0); ``out_dir``: the run directory (default ``out/runs/ppo_<env>_seed<S>_<time>``,
-    must be new or empty); ``env_kwargs``: JamSegment-v0 arguments (a mapping or a JSON
+    must be new or empty); ``env_kwargs``: the env's arguments (a mapping or a JSON
     string; ``config`` as a dict of ``SegmentConfig`` fields); ``hyperparams``: overrides
     (mapping or YAML file). ``resume``: a run directory to continue from its last
     checkpoint, with its own settings (only ``timesteps`` may change the target).
@@ -847,13 +875,15 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
     """
     given = {"n_envs": n_envs, "seed": seed, "out_dir": out_dir, "env_kwargs": env_kwargs,
              "hyperparams": hyperparams, "eval_freq": eval_freq,
-             "eval_episodes": eval_episodes, "checkpoint_freq": checkpoint_freq}
+             "eval_episodes": eval_episodes, "checkpoint_freq": checkpoint_freq,
+             "env_id": env_id}
     try:
         if resume is not None:
             plan = _plan_resume(resume, timesteps, given)
         else:
             plan = _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams,
-                             eval_freq, eval_episodes, checkpoint_freq)
+                             eval_freq, eval_episodes, checkpoint_freq,
+                             ENV_ID if env_id is None else env_id)
     except TrainConfigError:
         raise
     except (TypeError, ValueError, FileNotFoundError) as err:
@@ -887,11 +917,12 @@ def run_config(path: str | os.PathLike) -> dict[str, Any] | None:
 
 
 def env_kwargs_of(path: str | os.PathLike) -> dict[str, Any]:
-    """The ``JamSegment-v0`` arguments a run was trained with (``config`` as a
-    ``SegmentConfig``), ready for ``gymnasium.make`` / ``make_vector_env``; ``{}`` if
-    ``path`` belongs to no run."""
+    """The env arguments a run was trained with (``config`` as a ``SegmentConfig``; its env
+    id is the config's ``env_id``), ready for ``gymnasium.make`` / ``make_vector_env``;
+    ``{}`` if ``path`` belongs to no run."""
     cfg = run_config(path)
-    return parse_env_kwargs(cfg.get("env_kwargs") or {}) if cfg else {}
+    return parse_env_kwargs(cfg.get("env_kwargs") or {}, cfg.get("env_id", ENV_ID)) \
+        if cfg else {}
 
 
 class PolicyPredictor:
@@ -985,7 +1016,8 @@ def load_policy(path: str | os.PathLike, device: str = "cpu") -> PolicyPredictor
 
 
 # ====================================================================== command line
-_CLI_OPTIONS = (("--timesteps", "timesteps"), ("--n-envs", "n_envs"), ("--seed", "seed"),
+_CLI_OPTIONS = (("--env", "env"), ("--timesteps", "timesteps"), ("--n-envs", "n_envs"),
+                ("--seed", "seed"),
                 ("--resume", "resume"), ("--out", "out"), ("--env-kwargs", "env_kwargs"),
                 ("--eval-freq", "eval_freq"), ("--eval-episodes", "eval_episodes"),
                 ("--checkpoint-freq", "checkpoint_freq"), ("--hyperparams", "hyperparams"))
@@ -1011,7 +1043,7 @@ def _cmd_ppo(args: argparse.Namespace) -> int:
                     hyperparams=args.hyperparams, eval_freq=args.eval_freq,
                     eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
                     progress=not args.no_progress, verbose=0 if args.quiet else 1 + args.verbose,
-                    command=command)
+                    command=command, env_id=args.env)
     except TrainConfigError as err:
         print(f"jamgym train ppo: error: {err}", file=sys.stderr)
         return 2
@@ -1026,13 +1058,16 @@ def _cmd_ppo(args: argparse.Namespace) -> int:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register the ``train`` subcommand (``train ppo``)."""
     p = sub.add_parser("train", help="train a policy (PPO, Stable-Baselines3)",
-                       description="Train a policy on JamSegment-v0.")
+                       description="Train a policy on JamSegment-v0 or JamSegment3D-v0.")
     algos = p.add_subparsers(dest="algo", required=True)
     q = algos.add_parser(
-        "ppo", help="PPO on the batched JamSegment-v0 vector env",
-        description="PPO (Stable-Baselines3) on the batched JamSegment-v0 vector env, with "
-                    "VecNormalize, periodic evaluation on held-out seeds, checkpoints and "
-                    "resume. Defaults come from agents/ppo.yaml.")
+        "ppo", help="PPO on the batched JamSegment-v0 (or --env) vector env",
+        description="PPO (Stable-Baselines3) on the batched JamSegment-v0 or "
+                    "JamSegment3D-v0 vector env, with VecNormalize, periodic evaluation on "
+                    "held-out seeds, checkpoints and resume. Defaults come from "
+                    "agents/ppo.yaml (its section of the env id).")
+    q.add_argument("--env", choices=list(ENV_IDS), default=None,
+                   help="environment id (default JamSegment-v0; with --resume: the run's)")
     q.add_argument("--timesteps", type=int, default=None, metavar="T",
                    help="total env steps (default: the YAML's n_timesteps; with --resume: a "
                         "new target)")
@@ -1042,9 +1077,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--resume", metavar="RUN_DIR", default=None,
                    help="continue this run from its last checkpoint, with its settings")
     q.add_argument("--out", metavar="DIR", default=None,
-                   help="new run directory (default out/runs/ppo_JamSegment-v0_seed<S>_<time>)")
+                   help="new run directory (default out/runs/ppo_<env>_seed<S>_<time>)")
     q.add_argument("--env-kwargs", metavar="JSON", default=None,
-                   help='JamSegment-v0 arguments as JSON, e.g. \'{"episode_length": 50}\'; '
+                   help='the env\'s arguments as JSON, e.g. \'{"episode_length": 50}\'; '
                         '"config" takes a dict of SegmentConfig fields')
     q.add_argument("--eval-freq", type=int, default=None, metavar="STEPS",
                    help="env steps between evaluations, 0: none (default: YAML)")

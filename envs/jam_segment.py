@@ -206,6 +206,9 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
+    #: the segment dimension this env takes (``config.dim``)
+    _DIM = 2
+
     def __init__(
         self,
         config: SegmentConfig | None = None,
@@ -227,9 +230,13 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         observe_payload: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        cfg = SegmentConfig() if config is None else config
+        cfg = SegmentConfig(dim=self._DIM) if config is None else config
         if not isinstance(cfg, SegmentConfig):
             raise TypeError(f"config must be a jamgym.SegmentConfig, got {type(cfg).__name__}")
+        if cfg.dim != self._DIM:
+            raise ValueError(f"config.dim={cfg.dim!r}: {type(self).__name__} needs a "
+                             f"SegmentConfig(dim={self._DIM}) (JamSegmentEnv: dim=2, "
+                             "JamSegment3DEnv: dim=3)")
         self.config = cfg
         self.control_period = check_real("control_period", control_period, 0.0, None,
                                          lo_open=True)
@@ -290,17 +297,21 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
                                     .round().astype(np.int64))
         self._chunk_steps = self._chunk_steps[self._chunk_steps > 0]
         self._segment_key = (cfg, self.segment_seed, self.settle_time)
+        self._settle_damping = SETTLE_DAMPING / self.time_scale
+        self._velocity_time = VELOCITY_TIME * self.time_scale
         self._start_state = self._settled_state()
         self._axis = np.asarray(cfg.axis, dtype=float)
         self._nrm = seg.normal
-        self._frame = np.stack([self._axis, self._nrm], axis=1)  # world -> (s, n) columns
+        self._frame = self._make_frame()  # world -> rest-frame columns (s, n) / (s, n1, n2)
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._period)}
 
         n = cfg.n_core - 1
-        sizes = [("positions", 2 * n, -POSITION_BOUND, POSITION_BOUND),
-                 ("velocities", 2 * n, -VELOCITY_BOUND, VELOCITY_BOUND),
-                 ("vacuum", 1, 0.0, 1.0), ("last_action", 2, 0.0, 1.0),
-                 ("target", 2 * n, -POSITION_BOUND, POSITION_BOUND), ("time", 1, 0.0, 1.0)]
+        d = cfg.dim
+        n_act = self._n_action
+        sizes = [("positions", d * n, -POSITION_BOUND, POSITION_BOUND),
+                 ("velocities", d * n, -VELOCITY_BOUND, VELOCITY_BOUND),
+                 ("vacuum", 1, 0.0, 1.0), ("last_action", n_act, 0.0, 1.0),
+                 ("target", d * n, -POSITION_BOUND, POSITION_BOUND), ("time", 1, 0.0, 1.0)]
         if self.observe_payload:
             sizes.append(("payload", 1, 0.0, 1.0))
         self.observation_structure: dict[str, slice] = {}
@@ -313,7 +324,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs_low = np.array(lo, dtype=np.float32)
         self._obs_high = np.array(hi, dtype=np.float32)
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
-        self.action_space = spaces.Box(0.0, 1.0, (2,), dtype=np.float32)
+        self.action_space = spaces.Box(0.0, 1.0, (n_act,), dtype=np.float32)
 
         self._c_max = (ERROR_CAP * (self.shape_weight + self.payload_weight)
                        + self.actuation_weight + self.vacuum_weight)
@@ -321,17 +332,51 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._needs_reset = True
         self._step_count = 0
         self._vacuum = 0.0
-        self._last_action = np.zeros(2)
-        self._pending_action = np.zeros(2)
-        self._target = np.zeros((cfg.n_core, 2))
+        self._last_action = np.zeros(n_act)
+        self._pending_action = np.zeros(n_act)
+        self._target = np.zeros((cfg.n_core, d))
         self._target_index = 0
         self._payload_mass = 0.0
         self._payload_step = 0
         self._hung = False
-        self._tip_at_hang = np.zeros(2)
+        self._tip_at_hang = np.zeros(d)
         self._last_obs = None
         self._last_info: dict[str, Any] = {}
-        self._base = np.zeros(2)
+        self._base = np.zeros(d)
+
+    # ------------------------------------------------------------------ dimension hooks
+    # (overridden by envs.jam_segment3d.JamSegment3DEnv)
+    @property
+    def time_scale(self) -> float:
+        """Simulated seconds per second of the unscaled segment's dynamics: 1 here (the
+        planar segment's timings are its own); the 3D env's ``sqrt(mass_scaling)``. The
+        settling damping is ``SETTLE_DAMPING / time_scale`` and velocities are observed
+        over ``VELOCITY_TIME * time_scale``."""
+        return 1.0
+
+    @property
+    def _n_action(self) -> int:
+        return 2
+
+    def _make_frame(self) -> np.ndarray:
+        return np.stack([self._axis, self._nrm], axis=1)
+
+    def _target_key(self, j: int) -> tuple:
+        return (self._segment_key, self.actuation, self.max_actuation,
+                self.target_actuations[j])
+
+    def _target_load(self, j: int) -> Any:
+        """What :meth:`_apply_actuation` takes to hold target ``j``."""
+        return self.target_actuations[j] * self.max_actuation
+
+    def _actuation(self, act: np.ndarray) -> tuple[Any, Any]:
+        """(load for :meth:`_apply_actuation`, actuation ``a`` for :meth:`_terms`) of a
+        clipped action."""
+        return float(act[1]) * self.max_actuation, float(act[1])
+
+    def _actuation_terms(self, a: Any) -> tuple[float, float]:
+        """(raw actuation cost, weighted reward term) of actuation ``a``."""
+        return a * a, -self.actuation_weight * a * a
 
     # ------------------------------------------------------------------ cached states
     def _settled_state(self) -> dict:
@@ -340,32 +385,36 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         if state is None:
             seg = self.segment
             rate = seg.world.damping_rate
-            seg.world.damping_rate = SETTLE_DAMPING
+            seg.world.damping_rate = self._settle_damping
             seg.run(self.settle_time)
             seg.world.damping_rate = rate
-            seg.world.set_velocities(np.arange(seg.world.n), np.zeros((seg.world.n, 2)))
-            seg.world.set_angular_velocities(np.arange(seg.world.n), np.zeros(seg.world.n))
+            n = seg.world.n
+            seg.world.set_velocities(np.arange(n), np.zeros((n, seg.dim)))
+            seg.world.set_angular_velocities(np.arange(n), np.zeros(n) if seg.dim == 2
+                                             else np.zeros((n, 3)))
             state = seg.get_state()
             _START_CACHE[self._segment_key] = state
         return state
 
     def _target_shape(self, j: int) -> np.ndarray:
         """Core positions (world frame, m) of target ``j`` (simulated once, cached)."""
-        key = (self._segment_key, self.actuation, self.max_actuation,
-               self.target_actuations[j])
+        key = self._target_key(j)
         shape = _TARGET_CACHE.get(key)
         if shape is None:
-            shape = self._simulate_target(self.target_actuations[j] * self.max_actuation)
+            shape = self._simulate_target(self._target_load(j))
             _TARGET_CACHE[key] = shape
         return shape.copy()
 
-    def _simulate_target(self, load: float, chunk: float = 0.05, t_min: float = 0.3,
+    def _simulate_target(self, load: Any, chunk: float = 0.05, t_min: float = 0.3,
                          t_max: float = 1.5, tol: float = 5e-4) -> np.ndarray:
         """Settle the vented segment (damped) under ``load`` until the core moves less than
-        ``tol * L`` per ``chunk`` s (at least ``t_min``, at most ``t_max`` s)."""
+        ``tol * L`` per ``chunk`` s (at least ``t_min``, at most ``t_max`` s; the three
+        times are multiplied by :attr:`time_scale`)."""
+        ts = self.time_scale
+        chunk, t_min, t_max = chunk * ts, t_min * ts, t_max * ts
         seg = self.segment
         seg.set_state(self._start_state)
-        seg.world.damping_rate = SETTLE_DAMPING
+        seg.world.damping_rate = self._settle_damping
         seg.set_vacuum(0.0)
         self._apply_actuation(load)
         t, prev = 0.0, seg.core_positions()
@@ -381,7 +430,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         return prev
 
     # ------------------------------------------------------------------ helpers
-    def _apply_actuation(self, load: float) -> None:
+    def _apply_actuation(self, load: Any) -> None:
         if self.actuation == "tendon":
             self.segment.set_tendon_tension(load)
         else:
@@ -395,7 +444,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         seg = self.segment
         cfg = self.config
         parts = [self._local(seg.core_positions()[1:]).ravel(),
-                 (seg.core_velocities()[1:] @ self._frame * (VELOCITY_TIME / cfg.length))
+                 (seg.core_velocities()[1:] @ self._frame * (self._velocity_time / cfg.length))
                  .ravel(),
                  [self._vacuum], self._last_action,
                  self._local(self._target[1:]).ravel(),
@@ -408,7 +457,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             raise SimulationError("non-finite observation", step=seg.world.steps, particle=-1)
         return np.clip(obs.astype(np.float32), self._obs_low, self._obs_high)
 
-    def _terms(self, a: float) -> dict[str, float]:
+    def _terms(self, a: Any) -> dict[str, float]:
         seg = self.segment
         L = self.config.length
         x = seg.core_positions()
@@ -418,11 +467,12 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             if self._hung else 0.0
         if not (math.isfinite(e_shape) and math.isfinite(e_pay)):
             raise SimulationError("non-finite reward term", step=seg.world.steps, particle=-1)
+        cost, r_act = self._actuation_terms(a)
         terms = {"shape_error": e_shape, "payload_deflection": e_pay,
-                 "actuation_cost": a * a, "vacuum_cost": self._vacuum}
+                 "actuation_cost": cost, "vacuum_cost": self._vacuum}
         terms["reward_shape"] = -self.shape_weight * min(e_shape, ERROR_CAP)
         terms["reward_payload"] = -self.payload_weight * min(e_pay, ERROR_CAP)
-        terms["reward_actuation"] = -self.actuation_weight * a * a
+        terms["reward_actuation"] = r_act
         terms["reward_vacuum"] = -self.vacuum_weight * self._vacuum
         terms["reward_unstable"] = 0.0
         return terms
@@ -466,7 +516,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._apply_actuation(0.0)
         self._base = seg.core_positions()[0].copy()
         self._vacuum = 0.0
-        self._last_action = np.zeros(2)
+        self._last_action = np.zeros(self._n_action)
         self._step_count = 0
         self._hung = False
         self._tip_at_hang = seg.tip_position().copy()
@@ -491,15 +541,17 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._finish_step(a)
 
     # the three parts of a step, shared with the vector env (envs.vector)
-    def _begin_step(self, action) -> tuple[float, float]:
+    def _begin_step(self, action) -> tuple[float, Any]:
         """Check and clip the action, hang the payload when due, set the actuation.
-        Returns (vacuum command u, actuation fraction a)."""
+        Returns (vacuum command u, actuation a: the fraction, or the 3D env's tendon
+        fractions)."""
         if self._needs_reset:
-            raise RuntimeError("JamSegmentEnv.step called before reset() or after an "
-                               "unstable (terminated) step: call reset() first")
+            raise RuntimeError(f"{type(self).__name__}.step called before reset() or after "
+                               "an unstable (terminated) step: call reset() first")
         act = np.asarray(action, dtype=np.float64)
-        if act.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got shape {act.shape}")
+        if act.shape != (self._n_action,):
+            raise ValueError(f"action must have shape ({self._n_action},), got shape "
+                             f"{act.shape}")
         if not np.isfinite(act).all():
             raise ValueError(f"action={act.tolist()} has a non-finite component")
         act = np.clip(act, 0.0, 1.0)
@@ -509,8 +561,9 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             self._tip_at_hang = seg.tip_position().copy()
             seg.set_payload(self._payload_mass)
             self._hung = True
-        self._apply_actuation(float(act[1]) * self.max_actuation)
-        return float(act[0]), float(act[1])
+        load, a = self._actuation(act)
+        self._apply_actuation(load)
+        return float(act[0]), a
 
     def _vacuum_plan(self, u: float) -> list[tuple[int, float, float]]:
         """Sub-intervals of this control step: (segment steps, vacuum level held over it
@@ -532,7 +585,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             v0 = v1
         return plan
 
-    def _finish_step(self, a: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def _finish_step(self, a: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """After the physics of a step: observation, reward terms, info."""
         try:
             self._step_count += 1
@@ -567,7 +620,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
-            gym.logger.warn("JamSegmentEnv.render() without a render_mode: pass "
+            gym.logger.warn(f"{type(self).__name__}.render() without a render_mode: pass "
                             "render_mode='rgb_array' to the constructor")
             return None
         return self._render_frame()
@@ -636,7 +689,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict:
         """Constructor arguments, the cached segment states, and the episode state."""
-        caches = {"start": self._start_state,
+        caches = {"key": self._segment_key, "start": self._start_state,
                   "targets": {k: v for k, v in _TARGET_CACHE.items()
                               if k[0] == self._segment_key}}
         dynamic = None
@@ -655,7 +708,9 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def __setstate__(self, state: dict) -> None:
         kwargs = state["kwargs"]
-        key = (kwargs["config"], kwargs["segment_seed"], float(kwargs["settle_time"]))
+        key = state["caches"].get("key")
+        if key is None:  # pickled before the key travelled with the caches
+            key = (kwargs["config"], kwargs["segment_seed"], float(kwargs["settle_time"]))
         _START_CACHE.setdefault(key, state["caches"]["start"])
         for k, v in state["caches"]["targets"].items():
             _TARGET_CACHE.setdefault(k, v)

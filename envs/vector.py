@@ -1,7 +1,10 @@
-"""The native vector environment of ``JamSegment-v0``: N segments stepped in one call.
+"""The native vector environments of ``JamSegment-v0`` and ``JamSegment3D-v0``: N segments
+stepped in one call.
 
 ``gymnasium.make_vec("JamSegment-v0", num_envs=N, **kwargs)`` returns a
-:class:`JamSegmentVectorEnv` (the registered ``vector_entry_point``). Each control step it
+:class:`JamSegmentVectorEnv` (the registered ``vector_entry_point``;
+``"JamSegment3D-v0"``: a :class:`JamSegment3DVectorEnv`, the same over
+:class:`envs.jam_segment3d.JamSegment3DEnv`). Each control step it
 runs the physics of all N segments in one compiled call (:func:`jamgym.world.step_worlds`),
 one segment per thread, in parallel over the cores Numba uses (``numba.set_num_threads``
 or ``NUMBA_NUM_THREADS``). Each sub-environment is a full :class:`JamSegmentEnv` whose
@@ -29,8 +32,9 @@ from jamgym._checks import check_int
 from jamgym.world import step_worlds
 
 from .jam_segment import JamSegmentEnv
+from .jam_segment3d import JamSegment3DEnv
 
-__all__ = ["JamSegmentVectorEnv", "make_vector_env"]
+__all__ = ["JamSegmentVectorEnv", "JamSegment3DVectorEnv", "ENV_IDS", "make_vector_env"]
 
 
 class JamSegmentVectorEnv(VectorEnv):
@@ -50,6 +54,9 @@ class JamSegmentVectorEnv(VectorEnv):
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
+    #: the class of the sub-environments
+    env_class: type[JamSegmentEnv] = JamSegmentEnv
+
     def __init__(self, num_envs: int = 1, *,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
                  max_episode_steps: int | None = None, copy: bool = True,
@@ -63,8 +70,8 @@ class JamSegmentVectorEnv(VectorEnv):
         self.max_episode_steps = None if max_episode_steps is None else \
             check_int("max_episode_steps", max_episode_steps, 1, None)
         self.copy = bool(copy)
-        first = JamSegmentEnv(**env_kwargs)
-        self.envs = [first] + [JamSegmentEnv(**env_kwargs) for _ in range(self.num_envs - 1)]
+        first = self.env_class(**env_kwargs)
+        self.envs = [first] + [self.env_class(**env_kwargs) for _ in range(self.num_envs - 1)]
         self.render_mode = first.render_mode
         self.observation_structure = dict(first.observation_structure)
         self.single_observation_space = first.observation_space
@@ -213,7 +220,7 @@ class JamSegmentVectorEnv(VectorEnv):
     def render(self) -> tuple[np.ndarray | None, ...] | None:
         """A tuple with each sub-environment's frame (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
-            gym.logger.warn("JamSegmentVectorEnv.render() without a render_mode: pass "
+            gym.logger.warn(f"{type(self).__name__}.render() without a render_mode: pass "
                             "render_mode='rgb_array'")
             return None
         return tuple(e.render() for e in self.envs)
@@ -244,10 +251,23 @@ class JamSegmentVectorEnv(VectorEnv):
             e.close()
 
 
+class JamSegment3DVectorEnv(JamSegmentVectorEnv):
+    """``num_envs`` copies of :class:`envs.jam_segment3d.JamSegment3DEnv` (same arguments),
+    batched exactly as :class:`JamSegmentVectorEnv` batches ``JamSegment-v0``."""
+
+    env_class = JamSegment3DEnv
+
+
+#: the env ids with a native vector env
+ENV_IDS = ("JamSegment-v0", "JamSegment3D-v0")
+
+
 def make_vector_env(num_envs: int, *, autoreset_mode: str | AutoresetMode =
-                    AutoresetMode.NEXT_STEP, **env_kwargs: Any) -> gym.vector.VectorEnv:
-    """``num_envs`` copies of ``JamSegment-v0`` (same kwargs), the native batched vector env
-    with the registered time limit (as ``gymnasium.make_vec``).
+                    AutoresetMode.NEXT_STEP, env_id: str = "JamSegment-v0",
+                    **env_kwargs: Any) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``env_id`` (``"JamSegment-v0"`` or ``"JamSegment3D-v0"``; same
+    kwargs), the native batched vector env with the registered time limit (as
+    ``gymnasium.make_vec``).
 
     ``autoreset_mode``: Gymnasium's ``AutoresetMode`` (``NEXT_STEP`` default, or
     ``SAME_STEP``: the returned observation of a finished env is the first of its next
@@ -255,5 +275,7 @@ def make_vector_env(num_envs: int, *, autoreset_mode: str | AutoresetMode =
     """
     import jamgym  # noqa: F401  (registers the ids)
 
-    return gym.make_vec("JamSegment-v0", num_envs=num_envs,
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env_id={env_id!r} is not one of {', '.join(map(repr, ENV_IDS))}")
+    return gym.make_vec(env_id, num_envs=num_envs,
                         autoreset_mode=AutoresetMode(autoreset_mode), **env_kwargs)

@@ -28,4 +28,11 @@ if _gymnasium is not None and "JamSegment-v0" not in _gymnasium.registry:
         max_episode_steps=100,  # = envs.jam_segment.DEFAULT_EPISODE_LENGTH
         vector_entry_point="envs.vector:JamSegmentVectorEnv",
     )
+if _gymnasium is not None and "JamSegment3D-v0" not in _gymnasium.registry:
+    _gymnasium.register(
+        id="JamSegment3D-v0",
+        entry_point="envs.jam_segment3d:JamSegment3DEnv",
+        max_episode_steps=100,  # = envs.jam_segment.DEFAULT_EPISODE_LENGTH
+        vector_entry_point="envs.vector:JamSegment3DVectorEnv",
+    )
 del _gymnasium
