@@ -9,7 +9,11 @@ pressure model, settles under it) before t = 0. Writes, per configuration:
 - ``<name>_fig2_centrelines.png``: core centreline snapshots over time (Fig. 2);
 - ``<name>_fig3_tip.png``: transverse tip position against time (Fig. 3);
 
-and returns/prints a table of peak and final tip deflection.
+and returns/prints a table of peak and final tip deflection. A 3D case
+(``SegmentConfig(dim=3)``, ``jamgym figures --dim 3``) gives the same three figures: a 3D
+view of the particles, and centrelines projected on the plane of the axis and the load;
+its times are stretched by ``sqrt(mass_scaling)``, the factor by which its mass scaling
+slows every motion.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ class Run:
     tip: np.ndarray
     snapshots: list
     segment: Segment
+    tip_force: float = 0.2
 
     @property
     def peak_deflection(self) -> float:
@@ -49,8 +54,11 @@ def simulate(config: SegmentConfig, vacuum: float, name: str, tip_force: float =
              duration: float = 0.4, settle: float = 0.15, seed: int = 0, frames: int = 80,
              n_snapshots: int = 5, progress=None) -> Run:
     """Settle at ``vacuum`` for ``settle`` s, then load the tip with ``tip_force`` N along
-    minus the segment's normal and run ``duration`` s, recording the tip deflection."""
+    minus the segment's normal and run ``duration`` s, recording the tip deflection (a 3D
+    segment's ``duration`` and ``settle`` are stretched by ``sqrt(mass_scaling)``)."""
     seg = Segment(config, seed=seed)
+    stretch = _time_scale(config)
+    duration, settle = duration * stretch, settle * stretch
     seg.set_vacuum(vacuum)
     if config.jamming_model == "pressure" and settle > 0:
         # ramp the vacuum over the first half of the settling (a pneumatic lag)
@@ -66,20 +74,75 @@ def simulate(config: SegmentConfig, vacuum: float, name: str, tip_force: float =
     seg.set_tip_force(-tip_force * nrm)
     times = [0.0]
     tip = [0.0]
-    snaps = [(0.0, seg.core_positions())]
+    frame = np.stack([np.asarray(config.axis), nrm], axis=1)  # world -> (s, n)
+
+    def centreline() -> np.ndarray:
+        return (seg.core_positions() - base) @ frame if config.dim == 3 \
+            else seg.core_positions()
+
+    snaps = [(0.0, centreline())]
     snap_every = max(frames // max(n_snapshots - 1, 1), 1)
     for k in range(frames):
         seg.run(duration / frames)
         times.append(seg.time)
         tip.append(float((seg.tip_position() - base) @ nrm) - tip0)
         if (k + 1) % snap_every == 0:
-            snaps.append((seg.time, seg.core_positions()))
+            snaps.append((seg.time, centreline()))
         if progress is not None:
             progress.update(1)
-    return Run(name, vacuum, np.array(times), np.array(tip), snaps, seg)
+    return Run(name, vacuum, np.array(times), np.array(tip), snaps, seg, tip_force)
+
+
+def _time_scale(config: SegmentConfig) -> float:
+    """Factor on a 3D case's times: ``sqrt(mass_scaling)`` (1 in 2D, the proposal's
+    setting)."""
+    return float(np.sqrt(config.mass_scaling)) if config.dim == 3 else 1.0
+
+
+def _plot_configs_3d(runs: list[Run], title: str, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(5 * len(runs), 6))
+    for q, run in enumerate(runs):
+        ax = fig.add_subplot(1, len(runs), q + 1, projection="3d")
+        seg = run.segment
+        x = seg.world.positions
+        r = seg.world.radii
+        b = seg.parts.beads
+        shell = np.concatenate([seg.parts.membrane, seg.parts.base_cap, seg.parts.tip_cap])
+        # marker area ~ radius^2 (points, at this figure size)
+        scale = (72 * 2.5 / (seg.config.length * 1.3)) ** 2
+        if len(shell):
+            ax.scatter(*x[shell].T, s=scale * r[shell] ** 2 * 0.3, c="tab:gray", alpha=0.15,
+                       depthshade=False, label="membrane / caps")
+        if len(b):
+            ax.scatter(*x[b].T, s=scale * r[b] ** 2, c="tab:orange", edgecolor="k",
+                       linewidth=0.2, alpha=0.9, label="beads")
+        cp = seg.core_positions()
+        ax.plot(*cp.T, "-", color="navy", lw=2.5, label="core")
+        c = cp.mean(axis=0)
+        half = 0.6 * seg.config.length
+        ax.set_xlim(c[0] - half, c[0] + half)
+        ax.set_ylim(c[1] - half, c[1] + half)
+        ax.set_zlim(c[2] - half, c[2] + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.set_xlabel("x, m")
+        ax.set_ylabel("y, m")
+        ax.set_zlabel("z, m")
+        ax.view_init(elev=12, azim=-60)
+        ax.set_title(f"v = {run.vacuum:g}, t = {run.times[-1]:.2f} s", fontsize=10)
+        if q == 0:
+            ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"{title}: final configurations under the tip load")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _plot_configs(runs: list[Run], title: str, path: Path) -> None:
+    if runs[0].segment.dim == 3:
+        _plot_configs_3d(runs, title, path)
+        return
     import matplotlib.pyplot as plt
     from matplotlib.collections import PatchCollection
     from matplotlib.patches import Circle
@@ -135,8 +198,12 @@ def _plot_centrelines(runs: list[Run], title: str, path: Path) -> None:
                     color=cmap(q / max(len(run.snapshots) - 1, 1)),
                     label=f"v = {run.vacuum:g}, t = {t:.2f} s")
     ax.set_aspect("equal")
-    ax.set_xlabel("x, m")
-    ax.set_ylabel("y, m")
+    if runs[0].segment.dim == 3:
+        ax.set_xlabel("along the axis, m")
+        ax.set_ylabel("along the load, m")
+    else:
+        ax.set_xlabel("x, m")
+        ax.set_ylabel("y, m")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     ax.set_title(f"{title}: core centreline snapshots\n(solid vented, dashed jammed)",
                  fontsize=10)
@@ -155,7 +222,7 @@ def _plot_tip(runs: list[Run], title: str, path: Path) -> None:
     ax.set_ylabel("tip transverse displacement, mm")
     ax.legend()
     ax.grid(alpha=0.3)
-    ax.set_title(f"{title}: tip response to a 0.2 N transverse tip load")
+    ax.set_title(f"{title}: tip response to a {runs[0].tip_force:g} N transverse tip load")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -173,6 +240,9 @@ def proposal_figures(out_dir: str | Path = "out/figures", cases: dict | None = N
 
     if cases is None:
         cases = {"proposal": SegmentConfig.proposal(), "default": SegmentConfig()}
+    elif not isinstance(cases, dict):  # a dimension
+        cases = {2: {"proposal": SegmentConfig.proposal(), "default": SegmentConfig()},
+                 3: {"default3d": SegmentConfig(dim=3)}}[int(cases)]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     frames = 80

@@ -210,6 +210,12 @@ class SegmentConfig:
         if self.dim not in (2, 3) or isinstance(self.dim, bool):
             raise ValueError(f"{c}dim={self.dim!r} must be 2 (planar) or 3")
         d = self.dim
+        # fields left None and filled with this dimension's default (with_ re-derives them
+        # when the dimension changes)
+        object.__setattr__(self, "_by_dim", tuple(
+            k for k in ("axis", "gravity", "packing_fraction", "bead_radius",
+                        "sleeve_thickness", "mass_scaling", "tendon_angles")
+            if getattr(self, k) is None))
         if self.axis is None:
             object.__setattr__(self, "axis", (0.0, -1.0) if d == 2 else (0.0, 0.0, -1.0))
         if self.gravity is None:
@@ -405,7 +411,10 @@ class SegmentConfig:
         return cm
 
     def with_(self, **changes) -> SegmentConfig:
-        """A validated copy with some fields changed."""
+        """A validated copy with some fields changed. Changing ``dim`` also re-derives the
+        fields that took their dimension's default (axis, gravity, bead size, ...)."""
+        if "dim" in changes and changes["dim"] != self.dim:
+            changes = {**{k: None for k in self._by_dim}, **changes}
         return replace(self, **changes)
 
     def to_dict(self) -> dict:

@@ -28,6 +28,14 @@ def test_figures_command_writes_all_six_figures(tmp_path, capsys):
         assert out.count(case) >= 2  # one table row per vacuum level
 
 
+def test_figures_command_3d_writes_the_three_figures(tmp_path, capsys):
+    assert main(["figures", "--dim", "3", "--out", str(tmp_path), "--duration", "0.004"]) == 0
+    out = capsys.readouterr().out
+    for fig in ("fig1_configurations", "fig2_centrelines", "fig3_tip"):
+        assert (tmp_path / f"default3d_{fig}.png").stat().st_size > 10_000
+    assert out.count("default3d") >= 2
+
+
 def test_sweep_command_writes_table_plots_and_resumes(tmp_path, capsys):
     args = ["sweep", "--param", "sleeve=false", "--param", "core_youngs_modulus=1e6,2e6",
             "--param", "vacuum=0", "--load", "2e-3", "--backend", "serial", "--quiet",

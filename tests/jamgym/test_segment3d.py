@@ -53,6 +53,17 @@ def test_bad_3d_configs_name_the_field(kwargs, needle):
         SegmentConfig(**kwargs)
 
 
+def test_changing_dim_re_derives_the_dimension_defaults():
+    assert SegmentConfig().with_(dim=3) == SegmentConfig(dim=3)
+    assert SegmentConfig(dim=3).with_(dim=2) == SegmentConfig()
+    # an explicit choice survives the change; the fields defaulted by dimension follow it
+    c = SegmentConfig(bead_radius=2.5e-3, friction=0.3).with_(dim=3)
+    assert (c.bead_radius, c.friction, c.axis) == (2.5e-3, 0.3, (0.0, 0.0, -1.0))
+    assert c.sleeve_thickness == SegmentConfig(dim=3).sleeve_thickness
+    # any other change keeps the resolved values
+    assert SegmentConfig(dim=3).with_(sleeve=False).mass_scaling == 25.0
+
+
 def test_frame_is_right_handed_and_orthonormal():
     for axis in ((0.0, 0.0, -1.0), (1.0, 2.0, 3.0), (0.0, 1.0, 0.0)):
         f = SegmentConfig(dim=3, axis=axis).frame
