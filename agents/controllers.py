@@ -574,9 +574,14 @@ class PIDController(_Gated):
     Defaults: tuned on the default env (tendon, 0.02 s control period) for a fast, nearly
     critically damped approach; from rest, the shape error stays below
     :data:`PID_SETTLING_ERROR` (``L``) after :data:`PID_SETTLING_TIME` s on the default
-    targets until the jam. (Measured with the current physics: raising the vacuum while the
-    tendon holds a bend often snaps the segment toward ``-n``, after which ``unjam_error``
-    vents it and tracking resumes; ``vacuum=0.0`` tracks without jamming.)
+    targets until the jam. The gate jams at partial vacuum, ``jam_vacuum = 0.4``, after
+    ``settle_time = 0.3`` s of calm: a full vacuum compacts the sleeve and loses a few
+    hundredths of ``L`` of the bend (above v = 0.5 the dilated convex side collapses), and
+    an earlier jam locks a shape still ringing. Measured on the default env, 12 episodes
+    (reset seeds 20000-20011) paired with never-jam: full vacuum after 0.1 s loses to it by
+    1.17 +- 1.29; ``jam_vacuum`` 0.6 / 0.5 / 0.4 / 0.3 after 0.1 s beat it by 0.31 / 0.58 /
+    1.50 / 1.51 (+- 0.9-1.4); 0.4 after 0.3 s by 2.81 +- 0.77 (10 of 12 episodes).
+    ``vacuum=0.0`` tracks without jamming.
     """
 
     state_names = ("integral", "jammed", "calm_time", "jam_time", "hold")
@@ -586,9 +591,9 @@ class PIDController(_Gated):
                  kd: float = 0.6, integral_limit: float = 0.3, integral_band: float = 0.03,
                  integral_rate: float = 0.2, feedforward: bool = True,
                  error: str = "tip", settle_error: float = 0.01, settle_velocity: float = 0.1,
-                 settle_time: float = 0.1, unjam_error: float = 0.1,
+                 settle_time: float = 0.3, unjam_error: float = 0.1,
                  relax_delay: float | None = 0.3, relax_time: float = 0.2,
-                 relax_fraction: float = 0.0, jam_vacuum: float = 1.0,
+                 relax_fraction: float = 0.0, jam_vacuum: float = 0.4,
                  jammed_gain: float = 0.0, vacuum: float | None = None) -> None:
         super().__init__(spec, error=error, settle_error=settle_error,
                          settle_velocity=settle_velocity, settle_time=settle_time,

@@ -533,9 +533,12 @@ class Segment:
         self._payload = 0.0
         self._tendon_tension = 0.0
         self._tensions = np.zeros(len(cfg.tendon_angles))
+        # 3D: a Verlet skin of 0.3 bead radii (World's default, half the largest radius,
+        # is the core's 2.5 mm: 20-25 % slower in the jammed sleeve, measured)
+        skin = 0.3 * cfg.bead_radius if d == 3 and cfg.sleeve else None
         self.world = World(dim=d, dt=1.0, gravity=(0.0,) * d,
                            contact=cfg.contact_model_at(0.0), integrator="euler",
-                           dt_safety=1.0, max_speed=self.MAX_SPEED)
+                           dt_safety=1.0, max_speed=self.MAX_SPEED, skin=skin)
         self._light = np.zeros(0, dtype=np.int64)
         self._light_true_mass = 0.0
         self._rod: int | None = None

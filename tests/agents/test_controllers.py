@@ -176,7 +176,8 @@ def test_pid_vacuum_gate_hysteresis_hold_and_relax(structure):
     assert all(step(0.05)[0] == 0 for _ in range(5))  # far: vented
     assert all(step(0.005, 0.2)[0] == 0 for _ in range(10))  # close but moving: vented
     calm = [step(0.005)[0] for _ in range(6)]
-    assert calm == [0, 0, 0, 0, 1, 1]  # jams after 0.05 s calm (5 steps: the 5th)
+    # jams after 0.05 s calm (5 steps: the 5th), at the partial jam_vacuum
+    assert calm == pytest.approx([0, 0, 0, 0, ctl.jam_vacuum, ctl.jam_vacuum])
     hold = ctl.spec.actuation_for(0.1366) + ctl.ki * st[0]
     # off target, but inside the hysteresis band: still jammed; jammed for 0.01 s at the
     # 6th calm step, so these steps are 0.02, 0.03, ... s into the jam
@@ -248,7 +249,7 @@ def test_pid_settles_on_a_reachable_target(target):
     ctl = make_controller("pid", e)
     obs, _ = e.reset(seed=0, options={"target_index": target, "payload_fraction": 1.0})
     st, errs, t, jammed = None, [], [], False
-    for k in range(50):  # 1 s
+    for k in range(75):  # 1.5 s
         a, st = ctl.predict(obs, state=st, episode_start=np.array([k == 0]))
         if a[0] > 0:
             jammed = True
@@ -259,7 +260,7 @@ def test_pid_settles_on_a_reachable_target(target):
         t.append(info["time"])
     errs, t = np.array(errs), np.array(t)
     assert errs[0] > 2 * PID_SETTLING_ERROR  # not settled from the start
-    assert jammed, "the gate did not jam within 1 s"
+    assert jammed, "the gate did not jam within 1.5 s"
     window = t >= PID_SETTLING_TIME - 1e-9
-    assert window.sum() >= 5  # settled for at least 0.1 s before the jam
+    assert window.sum() >= 15  # settled for at least settle_time = 0.3 s before the jam
     assert errs[window].max() < PID_SETTLING_ERROR

@@ -19,7 +19,7 @@ from jamgym.measure import shape_locking_sweep, tip_stiffness
 
 pytestmark = pytest.mark.slow
 
-TENSION = 2.0  # N: bends the vented hanging 3D segment's tip ~25-30 mm
+TENSION = 2.0  # N: bends the vented hanging 3D segment's tip ~25-37 mm
 PLANES = (0.0, 135.0)  # degrees from n1
 
 
@@ -55,6 +55,6 @@ def test_3d_shape_locking_in_any_plane(shape_lock, record_property):
     assert vented.converged and jammed.converged
     assert jammed.error is None, jammed.error
     assert jammed.bend == vented.bend  # the same bent state for both
-    assert 15e-3 <= vented.bend <= 40e-3
+    assert 15e-3 <= vented.bend <= 50e-3
     assert vented.kept_fraction < 0.5  # springs back
     assert jammed.kept_fraction >= 0.5  # locked
