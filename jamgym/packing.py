@@ -8,6 +8,13 @@ minimised energy per particle is below ``energy_tol`` and down when it is above,
 halving at every reversal, until a compression by at most ``tol`` jams an unjammed state.
 The result is that force-balanced jammed state just above the transition.
 
+:func:`frictional_jamming_point` is the frictional counterpart on the DEM engine
+(:class:`jamgym.World`: Coulomb friction with tangential history, rotations): a granular gas
+compressed under pressure control at a small inertial number (Agnolin & Roux, PRE 76,
+061302, 2007; Makse, Johnson & Schwartz, PRL 84, 4160, 2000), relaxed to static packings at
+a few small pressures and extrapolated to zero pressure; friction 0 runs the same path as a
+cross-check against O'Hern et al.
+
 :func:`random_packing` fills a :class:`Region` with non-overlapping particles at a given
 packing fraction below jamming: random centres, then the same minimiser with the radii
 inflated by a small clearance until no inflated pair overlaps (inflate-and-relax).
@@ -33,10 +40,13 @@ __all__ = [
     "Box",
     "CylindricalShell",
     "FireSettings",
+    "FrictionalJammingResult",
     "JammingResult",
     "PackingError",
     "PackingResult",
     "Region",
+    "bond_order_q6",
+    "frictional_jamming_point",
     "jamming_point",
     "random_packing",
     "remove_rattlers",
@@ -363,9 +373,17 @@ class _System:
 
 
 def remove_rattlers(pairs: np.ndarray, n: int, dim: int,
-                    wall_contacts: np.ndarray | None = None) -> np.ndarray:
+                    wall_contacts: np.ndarray | None = None,
+                    min_contacts: int | None = None) -> np.ndarray:
     """Boolean mask of the non-rattlers: particles are removed recursively while they have
-    fewer than ``dim + 1`` contacts (walls counted) with the remaining ones."""
+    fewer than ``min_contacts`` contacts (walls counted) with the remaining ones.
+
+    The default ``dim + 1`` is the frictionless rule (central forces balance only on
+    ``dim + 1`` contacts not in one hemisphere). With friction two contacts suffice (forces
+    along their chord, inside both friction cones): pass ``min_contacts=2``.
+    """
+    min_contacts = dim + 1 if min_contacts is None else check_int("min_contacts",
+                                                                  min_contacts, 1, None)
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     keep = np.ones(n, dtype=bool)
     extra = np.zeros(n, dtype=np.int64) if wall_contacts is None else wall_contacts
@@ -373,7 +391,7 @@ def remove_rattlers(pairs: np.ndarray, n: int, dim: int,
         live = keep[pairs[:, 0]] & keep[pairs[:, 1]]
         p = pairs[live]
         z = np.bincount(p.ravel(), minlength=n) + extra
-        drop = keep & (z < dim + 1)
+        drop = keep & (z < min_contacts)
         if not drop.any():
             return keep
         keep &= ~drop
@@ -574,6 +592,293 @@ def jamming_point(n: int, dim: int = 2, size_ratio: float = 1.4, fraction_small:
         contacts=_readonly(pairs), iterations=int(iters), minimizations=int(mins),
         marginal=n_marginal,
     )
+
+
+# ---------------------------------------------------------------------------- frictional
+@dataclass(frozen=True)
+class FrictionalJammingResult:
+    """The static packings of :func:`frictional_jamming_point` and their p -> 0 limit.
+
+    Units: lengths in small-particle diameters d, masses in the small particle's mass m,
+    stiffness in k_n, time in ``tau = sqrt(m / k_n)``; pressures reduced as
+    ``p d^(dim-2) / k_n`` (3D: ``p d / k_n``, about the relative overlap of a contact).
+
+    Attributes:
+        phi_j: jamming packing fraction, the intercept of the least-squares line
+            ``phi = phi_j + p / modulus`` through the equilibrated states (with one
+            state, its packing fraction).
+        phi_j_err: standard error of that intercept (nan with fewer than three states).
+        modulus: ``dp/dphi`` of that line (reduced pressure per unit packing fraction).
+        friction: Coulomb friction coefficient mu.
+        pressures: (k,) measured reduced pressure of each equilibrated state (ascending).
+        fractions: (k,) their packing fractions.
+        z: (k,) their mean contact numbers with rattlers removed.
+        z_j: contact number at jamming, the intercept of ``z = z_j + b sqrt(p)`` (least
+            squares; nan with one state): 2 dim (isostatic) without friction.
+        n_rattlers: (k,) their rattler counts.
+        min_contacts: the rattler rule used for ``z``: fewer than ``min_contacts`` contacts,
+            removed recursively (2 with friction, dim + 1 without; see
+            :func:`remove_rattlers`).
+        q6: global bond-orientational order Q6 of the contact bonds at the lowest pressure
+            (:func:`bond_order_q6`; about 0.575 for fcc, ~N_bonds^-1/2 when disordered; nan
+            in 2D).
+        positions: (n, dim) centres at the lowest pressure, in ``[0, box)``.
+        radii: (n,) radii (0.5 small, 0.5 size_ratio large).
+        box: (dim,) periodic box lengths at the lowest pressure.
+        contacts: (m, 2) touching pairs at the lowest pressure.
+        inertial_number: ``I = rate sqrt(m / (p d^(dim-2)))`` of the compression at each
+            target pressure (the servo's largest strain rate).
+        phi_start: packing fraction of the initial gas.
+        restitution: normal coefficient of restitution of the contacts.
+        damping: background viscous damping rate, 1 / tau.
+        dt: time step, tau.
+        steps: DEM steps taken.
+    """
+
+    phi_j: float
+    phi_j_err: float
+    modulus: float
+    friction: float
+    pressures: np.ndarray
+    fractions: np.ndarray
+    z: np.ndarray
+    z_j: float
+    n_rattlers: np.ndarray
+    min_contacts: int
+    q6: float
+    positions: np.ndarray
+    radii: np.ndarray
+    box: np.ndarray
+    contacts: np.ndarray
+    inertial_number: float
+    phi_start: float
+    restitution: float
+    damping: float
+    dt: float
+    steps: int
+
+
+def bond_order_q6(positions, pairs, box) -> float:
+    """Global bond-orientational order ``Q6 = sqrt(4 pi / 13 sum_m |<Y6m>|^2)`` of the
+    bonds ``pairs`` (m, 2) between 3D ``positions`` in a periodic ``box`` (minimum image).
+
+    Computed exactly from the addition theorem, ``Q6^2 = <P6(u_a . u_b)>`` over all bond
+    pairs. Crystals give 0.575 (fcc), 0.485 (hcp), 0.511 (bcc); disordered packings about
+    ``N_bonds^-1/2`` (Steinhardt, Nelson & Ronchetti, PRB 28, 784, 1983).
+    """
+    x = as_points("positions", positions, 3)
+    p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(p) == 0:
+        return math.nan
+    period = np.asarray(box, dtype=np.float64).reshape(-1)
+    if period.shape != (3,):
+        raise ValueError(f"box must have 3 lengths, got shape {period.shape}")
+    d = x[p[:, 1]] - x[p[:, 0]]
+    d -= period * np.rint(d / period)
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    total = 0.0
+    for a in range(0, len(u), 1024):
+        c2 = (u[a: a + 1024] @ u.T) ** 2
+        total += float((((231.0 * c2 - 315.0) * c2 + 105.0) * c2 - 5.0).sum()) / 16.0
+    return math.sqrt(max(total, 0.0)) / len(u)
+
+
+def frictional_jamming_point(
+        n: int, dim: int = 3, friction: float = 0.3, seed: int = 0,
+        pressures: Sequence[float] = (1e-3, 2e-3, 4e-3), inertial_number: float = 1e-3,
+        phi_start: float = 0.45, size_ratio: float = 1.0, fraction_small: float = 0.5,
+        restitution: float = 1e-4, damping: float = 0.02, dt_fraction: float = 0.04,
+        pressure_tol: float = 0.01, energy_tol: float = 1e-8, force_tol: float = 1e-3,
+        max_steps: int = 20_000_000, progress: bool = False) -> FrictionalJammingResult:
+    """Jamming packing fraction of frictional soft spheres by pressure-controlled
+    compression of a granular gas (DEM with Coulomb friction and tangential history).
+
+    Protocol (Agnolin & Roux, PRE 76, 061302, 2007, procedure A; Makse, Johnson & Schwartz,
+    PRL 84, 4160, 2000): ``n`` spheres (diameter 1, a fraction ``fraction_small`` by number,
+    the rest ``size_ratio``) at random non-overlapping positions at ``phi_start`` in a
+    periodic box are compressed by growing all radii by one factor, i.e. isotropic strain
+    at the rate ``rate = I sqrt(p_t) (1 - p / p_t)`` (reduced units; clipped to
+    ``+-I sqrt(p_t)``), a servo on the contact virial pressure p that holds the inertial
+    number at most ``inertial_number`` and stops at the target ``p_t``. A state counts as
+    static when ``|p / p_t - 1| <= pressure_tol``, the kinetic energy per non-rattler is at
+    most ``energy_tol p d^dim`` and every non-rattler's net force (torque) is at most
+    ``force_tol`` times the mean normal contact force (times d / 2). The gas is compressed
+    to the largest target and then decompressed through the smaller ones in turn (the
+    servo unloads 10x slower than it loads), approaching jamming from above as Silbert
+    (Soft Matter 6, 2918, 2010) does; ``phi(p)``, linear in p for linear contacts, is
+    extrapolated to ``p -> 0``.
+
+    Contacts: linear spring-dashpot, ``k_n = 1``, ``k_t = 2/7 k_n``, damping of both set by
+    ``restitution`` (default 1e-4, damping ratio 0.95; Agnolin & Roux use 0.98), Coulomb
+    cap ``friction |F_n|``; background damping ``damping`` (1/tau) on velocities. Masses
+    stay fixed while the radii grow (the box shrinks in units of d). ``friction=0`` runs the
+    same path frictionless: the cross-check against O'Hern et al. (2003).
+
+    Args:
+        n: number of particles (>= 16).
+        dim: 2 (spheres moving in a plane; use a bidisperse ``size_ratio``) or 3.
+        friction: mu >= 0.
+        seed: seed of the initial gas (and the size order).
+        pressures: target reduced pressures ``p d^(dim-2) / k_n``, each in (0, 0.05).
+        inertial_number: I of the compression at each target, in (0, 0.1].
+        phi_start: packing fraction of the initial gas, in [0.05, 0.55] (3D) or
+            [0.05, 0.75] (2D).
+        size_ratio, fraction_small: as :func:`jamming_point`.
+        restitution: normal restitution in (0, 1].
+        damping: background damping rate, 1/tau (>= 0).
+        dt_fraction: time step as a fraction of the binary contact time
+            ``pi sqrt(m / (2 k_n))``, in (0, 0.2].
+        pressure_tol, energy_tol, force_tol: the static-state criteria above.
+        max_steps: budget of DEM steps.
+        progress: show a tqdm progress bar.
+
+    Raises:
+        PackingError: when the budget ends before every target is a static state.
+    """
+    from .config import ContactModel
+    from .world import World
+
+    n = check_int("n", n, 16, None)
+    dim = check_int("dim", dim, 2, 3)
+    friction = check_real("friction", friction, 0.0, None)
+    seed = check_int("seed", seed, 0, None)
+    targets = np.asarray(pressures, dtype=np.float64).reshape(-1)
+    if targets.size == 0:
+        raise ValueError("pressures must hold at least one target pressure")
+    for q, pt in enumerate(targets):
+        check_real(f"pressures[{q}]", float(pt), 0.0, 0.05, lo_open=True, hi_open=True)
+    targets = np.sort(targets)[::-1]  # compress to the largest, then decompress
+    inertial_number = check_real("inertial_number", inertial_number, 0.0, 0.1, lo_open=True)
+    phi_start = check_real("phi_start", phi_start, 0.05, 0.55 if dim == 3 else 0.75)
+    size_ratio = check_real("size_ratio", size_ratio, 1.0, 10.0)
+    fraction_small = check_real("fraction_small", fraction_small, 0.0, 1.0)
+    restitution = check_real("restitution", restitution, 0.0, 1.0, lo_open=True)
+    damping = check_real("damping", damping, 0.0, None)
+    dt_fraction = check_real("dt_fraction", dt_fraction, 0.0, 0.2, lo_open=True)
+    pressure_tol = check_real("pressure_tol", pressure_tol, 0.0, 0.5, lo_open=True)
+    energy_tol = check_real("energy_tol", energy_tol, 0.0, None, lo_open=True)
+    force_tol = check_real("force_tol", force_tol, 0.0, 1.0, lo_open=True)
+    max_steps = check_int("max_steps", max_steps, 1, None)
+
+    rng = np.random.default_rng(seed)
+    r0 = Bidisperse(0.5, size_ratio, fraction_small)(rng, n)
+    vp = float(_ball_volume(r0, dim).sum())
+    length = (vp / phi_start) ** (1.0 / dim)
+    # the periodic box must stay wider than twice the World's pair cutoff (2.5 r_max)
+    # up to a packing fraction of 0.9
+    grow = (0.9 / phi_start) ** (1.0 / dim)
+    if length <= 5.0 * float(r0.max()) * grow:
+        raise ValueError(f"n={n} is too small for dim={dim} and size_ratio={size_ratio}: "
+                         "the periodic box must stay wider than 2.5 large diameters")
+    gas = random_packing(Box((0.0,) * dim, (length,) * dim, periodic=True),
+                         fraction=phi_start, radii=r0, seed=seed)
+    r0 = np.asarray(gas.radii, dtype=np.float64)
+
+    le = math.log(restitution)
+    zeta = -le / math.sqrt(math.pi**2 + le**2)
+    kt = 2.0 / 7.0
+    contact = ContactModel(stiffness=1.0, restitution=restitution, friction=friction,
+                           tangential_stiffness=kt, limit_damping=True,
+                           tangential_damping_rate=2.0 * zeta * math.sqrt(kt / 0.5))
+    dt = dt_fraction * math.pi * math.sqrt(0.5)
+    world = World(dim=dim, dt=dt, contact=contact, periodic=[(0.0, length)] * dim)
+    # density: the small particle's mass is 1 (World masses are spheres in 2D too)
+    idx = world.add_particles(gas.positions, r0, density=1.0 / ((4.0 / 3.0) * math.pi / 8.0))
+    world.damping_rate = damping
+    mass = world.masses.copy()
+    inertia = 0.4 * mass * r0**2  # times s^2 as the radii grow
+    vol = length**dim
+    mc = dim + 1 if friction == 0.0 else 2
+
+    def state(s: float):
+        c = world.contacts()
+        rad = r0 * s
+        pr, fn = c.pairs, c.normal_forces
+        arm = rad[pr[:, 0]] + rad[pr[:, 1]] - c.overlaps
+        p = float((fn * arm).sum()) / (dim * vol) * s ** (dim - 2)
+        return c, p
+
+    def static(c, p_red: float, s: float) -> tuple[bool, np.ndarray]:
+        keep = remove_rattlers(c.pairs, n, dim, min_contacts=mc)
+        if not keep.any() or len(c.normal_forces) == 0:
+            return False, keep
+        fmean = float(c.normal_forces.mean())
+        v = world.velocities[keep]
+        w = world.angular_velocities[keep]
+        w2 = w**2 if dim == 2 else (w**2).sum(axis=1)
+        ke = 0.5 * float((mass[keep] * (v**2).sum(axis=1)).sum()
+                         + (inertia[keep] * s**2 * w2).sum()) / int(keep.sum())
+        if ke > energy_tol * p_red * s**2:  # p d^dim in World units: p_red s^2 (k_n = 1)
+            return False, keep
+        fmax = float(np.linalg.norm(world.forces[keep], axis=1).max())
+        tq = world.torques[keep]
+        tmax = float(np.abs(tq).max() if dim == 2 else np.linalg.norm(tq, axis=1).max())
+        return fmax <= force_tol * fmean and tmax <= force_tol * fmean * 0.5 * s, keep
+
+    bar = _progress(progress, f"frictional jamming n={n} d={dim} mu={friction:g}")
+    if bar is not None:
+        bar.unit = "step"
+    s, steps = 1.0, 0
+    recs: list[tuple[float, float, float, int]] = []
+    for pt in targets:
+        rate_max = inertial_number * math.sqrt(pt)
+        # chunk: one radius update changes overlaps by <= 5 % of the target's
+        chunk = int(min(100, max(5, 0.05 * math.sqrt(pt) / (inertial_number * dt))))
+        while True:
+            c, p = state(s)
+            err = 1.0 - p / pt
+            if abs(err) <= pressure_tol:
+                ok, keep = static(c, p, s)
+                if ok:
+                    break
+            if steps >= max_steps:
+                if bar is not None:
+                    bar.close()
+                raise PackingError(
+                    f"no static state at p={pt:g} within max_steps={max_steps} (now "
+                    f"p={p:.4g}, phi={float(_ball_volume(r0 * s, dim).sum()) / vol:.5f})")
+            # decompress 10x slower: the servo lags the packing's response, and an
+            # overshoot while unloading would unjam it
+            s *= math.exp(rate_max * (min(1.0, err) if err > 0.0 else 0.1 * max(-1.0, err))
+                          * chunk * dt)
+            world.set_radii(idx, r0 * s, keep_mass=True)
+            world.step(chunk)
+            steps += chunk
+            if bar is not None and steps % (200 * chunk) < chunk:
+                bar.update(200 * chunk)
+                bar.set_postfix(p=f"{p:.2e}", target=f"{pt:.1e}")
+        live = keep[c.pairs[:, 0]] & keep[c.pairs[:, 1]]
+        n_keep = int(keep.sum())
+        phi = float(_ball_volume(r0 * s, dim).sum()) / vol
+        recs.append((p, phi, 2.0 * int(live.sum()) / n_keep, n - n_keep))
+    if bar is not None:
+        bar.close()
+    x = np.mod(world.positions, length)  # the lowest pressure's state
+    x = np.where(x >= length, x - length, x) / s
+    box, pairs = np.full(dim, length / s), c.pairs.copy()
+    recs.reverse()
+    pr = np.array([r[0] for r in recs])
+    ph = np.array([r[1] for r in recs])
+    if len(recs) >= 3:
+        coef, cov = np.polyfit(pr, ph, 1, cov=True)
+        phi_j, err_j, slope = float(coef[1]), float(math.sqrt(cov[1, 1])), float(coef[0])
+    elif len(recs) == 2:
+        slope = float((ph[1] - ph[0]) / (pr[1] - pr[0]))
+        phi_j, err_j = float(ph[0] - slope * pr[0]), math.nan
+    else:
+        phi_j, err_j, slope = float(ph[0]), math.nan, math.nan
+    zs = np.array([r[2] for r in recs])
+    z_j = float(np.polyfit(np.sqrt(pr), zs, 1)[1]) if len(recs) >= 2 else math.nan
+    q6 = bond_order_q6(x, pairs, box) if dim == 3 else math.nan
+    return FrictionalJammingResult(
+        phi_j=phi_j, phi_j_err=err_j, modulus=1.0 / slope if slope else math.nan,
+        friction=float(friction), pressures=_readonly(pr), fractions=_readonly(ph),
+        z=_readonly(zs), z_j=z_j,
+        n_rattlers=_readonly(np.array([r[3] for r in recs], dtype=np.int64)),
+        min_contacts=mc, q6=float(q6), positions=_readonly(x), radii=_readonly(r0),
+        box=_readonly(box), contacts=_readonly(pairs), inertial_number=inertial_number,
+        phi_start=phi_start, restitution=restitution, damping=damping, dt=dt,
+        steps=int(steps))
 
 
 # ---------------------------------------------------------------------------- packing

@@ -296,6 +296,13 @@ class World:
         return _readonly(self._user(self._f)[:, : self._dim])
 
     @property
+    def torques(self) -> np.ndarray:
+        """Net contact torque on each particle at the last evaluation, N m: shape (n, 3) in
+        3D, (n,) (about z) in 2D."""
+        t = self._user(self._t)
+        return _readonly(t[:, 2].copy() if self._dim == 2 else t)
+
+    @property
     def radii(self) -> np.ndarray:
         """Particle radii, m."""
         return _readonly(self._user(self._rad))

@@ -18,8 +18,11 @@ from jamgym.packing import (
     Bidisperse,
     Box,
     FireSettings,
+    FrictionalJammingResult,
     JammingResult,
     PackingError,
+    bond_order_q6,
+    frictional_jamming_point,
     jamming_point,
     random_packing,
     remove_rattlers,
@@ -145,6 +148,12 @@ def test_remove_rattlers_recursive():
     assert keep.tolist() == [True, True, True, True, False]
     keep = remove_rattlers(np.array([[0, 1], [1, 2]]), 3, 2)
     assert not keep.any()
+    # the frictional rule: two contacts suffice (a chain's ends still go, recursively)
+    chain = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [3, 4]])
+    assert remove_rattlers(chain, 5, 3, min_contacts=2).tolist() == [True] * 4 + [False]
+    assert not remove_rattlers(chain, 5, 3).any()
+    with pytest.raises(ValueError, match=r"min_contacts=0 is outside"):
+        remove_rattlers(chain, 5, 3, min_contacts=0)
 
 
 # ---------------------------------------------------------------------------- validation
@@ -369,3 +378,126 @@ def test_random_packing_fills_the_3d_sleeve_without_overlaps():
     assert np.histogram(x[:, 0], bins=4, range=(0, 0.15))[0].min() > 0.2 * len(x) / 4
     ang = np.arctan2(x[:, 2], x[:, 1])
     assert np.histogram(ang, bins=4, range=(-math.pi, math.pi))[0].min() > 0.2 * len(x) / 4
+
+
+# ------------------------------------------------------------- frictional jamming (DEM)
+def test_world_set_radii_masses_neighbour_list_and_dt():
+    from jamgym import ContactModel, World
+
+    w = World(dim=3, dt=1e-4, contact=ContactModel(stiffness=1e3, friction=0.3))
+    idx = w.add_particles([[0.0, 0.0, 0.0], [2.5, 0.0, 0.0]], 1.0, density=1.0)
+    w.step(1)
+    assert len(w.contacts().pairs) == 0
+    m0 = w.masses.copy()
+    w.set_radii(idx, [1.3, 1.3])  # now 0.1 overlap: the list must be rebuilt
+    c = w.contacts()
+    assert c.pairs.tolist() == [[0, 1]] and c.overlaps[0] == pytest.approx(0.1)
+    assert np.allclose(w.masses, m0 * 1.3**3) and np.allclose(w.radii, 1.3)
+    w.set_radii(1, 1.25, keep_mass=True)
+    assert np.allclose(w.masses, m0 * 1.3**3) and w.radii[1] == 1.25
+    w.step(1)
+    assert w.torques.shape == (2, 3) and np.abs(w.forces).max() > 0
+    # tiny particles: the stable dt shrinks, and the next step checks it again
+    w.set_radii(idx, 1e-3)
+    with pytest.raises(ValueError, match="exceeds the stable bound"):
+        w.step(1)
+    with pytest.raises(ValueError, match=r"radii\[1\]=-1.0 is outside the valid range"):
+        w.set_radii(idx, [1.0, -1.0])
+
+
+def test_bond_order_q6_crystal_and_disorder():
+    a = 1.0  # fcc, nearest neighbours at a / sqrt 2
+    cells = np.stack(np.meshgrid(*[np.arange(4)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
+    x = (cells[:, None, :] + basis[None]).reshape(-1, 3) * a
+    box = np.full(3, 4 * a)
+    d = x[None] - x[:, None]
+    d -= box * np.rint(d / box)
+    i, j = np.nonzero(np.triu(np.abs(np.linalg.norm(d, axis=2) - a / math.sqrt(2)) < 1e-9))
+    assert len(i) == 6 * len(x)
+    assert bond_order_q6(x, np.stack([i, j], 1), box) == pytest.approx(0.57452, abs=1e-4)
+    rng = np.random.default_rng(0)
+    xr = rng.random((400, 3)) * 8.0
+    pairs = rng.integers(0, 400, (1200, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    assert bond_order_q6(xr, pairs, np.full(3, 8.0)) < 0.1
+
+
+def test_frictional_jamming_point_small_contract():
+    res = frictional_jamming_point(64, friction=0.5, seed=1, pressures=(2e-3, 4e-3))
+    assert isinstance(res, FrictionalJammingResult)
+    assert res.pressures.tolist() == sorted(res.pressures)
+    assert np.allclose(res.pressures, [2e-3, 4e-3], rtol=0.011)
+    assert 0.5 < res.phi_j < 0.64 and res.min_contacts == 2
+    assert res.positions.shape == (64, 3) and not res.positions.flags.writeable
+    assert ((res.positions >= 0) & (res.positions < res.box)).all()
+    assert (4 / 3 * math.pi * res.radii**3).sum() / res.box.prod() == pytest.approx(
+        res.fractions[0], rel=1e-9)
+    assert np.all(res.z >= 2.0) and res.contacts.shape[1] == 2
+    again = frictional_jamming_point(64, friction=0.5, seed=1, pressures=(2e-3, 4e-3))
+    assert again.phi_j == res.phi_j and again.steps == res.steps
+
+
+def test_frictional_jamming_point_argument_validation():
+    with pytest.raises(ValueError, match=r"friction=-0.1 is outside the valid range"):
+        frictional_jamming_point(64, friction=-0.1)
+    with pytest.raises(ValueError, match=r"pressures\[1\]=0.2 is outside the valid range"):
+        frictional_jamming_point(64, pressures=(1e-3, 0.2))
+    with pytest.raises(ValueError, match="at least one target pressure"):
+        frictional_jamming_point(64, pressures=())
+    with pytest.raises(ValueError, match=r"inertial_number=0.0 is outside"):
+        frictional_jamming_point(64, inertial_number=0.0)
+    with pytest.raises(ValueError, match="n=20 is too small"):
+        frictional_jamming_point(20)
+    with pytest.raises(PackingError, match="no static state at p=0.001 within max_steps=50"):
+        frictional_jamming_point(64, pressures=(1e-3,), max_steps=50)
+
+
+def test_frictional_jamming_point_2d_frictionless_path():
+    res = frictional_jamming_point(128, dim=2, size_ratio=1.4, friction=0.0)
+    assert 0.82 < res.phi_j < 0.85 and res.min_contacts == 3  # O'Hern: 0.842 (N -> inf)
+    assert abs(res.z_j - 4.0) < 0.3 and math.isnan(res.q6)
+
+
+# Frictional jamming (DEM, the same code path for mu = 0 and mu = 0.3). Measured with this
+# protocol (N = 500, seeds 0-3, mean +- std): I = 1e-3: mu = 0: 0.6369 +- 0.0017,
+# mu = 0.3: 0.5706 +- 0.0013; I = 5e-4: 0.6358 +- 0.0029 and 0.5709 +- 0.0028;
+# N = 1000 (2 seeds): 0.6387 and 0.5745. See README "Packing and the jamming point".
+N_FRICT, SEEDS_FRICT = 500, 3
+
+
+@pytest.fixture(scope="module")
+def frictional_runs() -> dict[float, list[FrictionalJammingResult]]:
+    return {mu: [frictional_jamming_point(N_FRICT, friction=mu, seed=s)
+                 for s in range(SEEDS_FRICT)] for mu in (0.0, 0.3)}
+
+
+@pytest.mark.slow
+def test_frictional_protocol_frictionless_matches_ohern(frictional_runs):
+    # Cross-check of the protocol: without friction it must find O'Hern's phi_J = 0.639
+    # (N -> inf; ~0.636 at N = 500) and the isostatic z = 6 (rattlers removed).
+    res = frictional_runs[0.0]
+    phis = np.array([r.phi_j for r in res])
+    assert abs(phis.mean() - 0.639) < 0.005
+    for r in res:
+        assert abs(r.z_j - 6.0) < 0.15 and r.min_contacts == 4
+        assert r.q6 < 0.1  # no crystal
+        assert np.all(np.diff(r.fractions) > 0) and r.phi_j_err < 1e-3
+        assert np.allclose(r.pressures, (1e-3, 2e-3, 4e-3), rtol=0.011)
+
+
+@pytest.mark.slow
+def test_frictional_jamming_point_mu_03(frictional_runs):
+    # mu = 0.3, quasi-static limit of this protocol: 0.571 (rate-converged, below).
+    # Published: 0.593 (Agnolin & Roux 2007, pressure-controlled compression, Hertz-
+    # Mindlin); this Hookean DEM finds a looser packing at the same z_J ~ 4.5 (README).
+    res = frictional_runs[0.3]
+    phis = np.array([r.phi_j for r in res])
+    assert abs(phis.mean() - 0.571) < 0.005
+    assert phis.mean() < np.mean([r.phi_j for r in frictional_runs[0.0]]) - 0.05
+    for r in res:
+        assert 4.2 < r.z_j < 4.8 and r.min_contacts == 2
+        assert r.q6 < 0.1
+    # halving the inertial number changes phi_J by less than the 0.01 tolerance
+    slow = frictional_jamming_point(N_FRICT, friction=0.3, seed=0, inertial_number=5e-4)
+    assert abs(slow.phi_j - res[0].phi_j) < 0.01
