@@ -583,21 +583,7 @@ class Segment:
             return self._build_3d()
         w = self.world
         n = cfg.n_core
-        dx = cfg.dx
-        core = w.add_particles(self._local(np.arange(n) * dx, np.zeros(n)), cfg.core_radius,
-                               density=1000.0)
-        m = np.full(n, cfg.node_mass)
-        m[0] *= 0.5
-        m[-1] *= 0.5
-        w.set_mass(core, m)
-        w.set_fixed(core[:1])
-        w.add_bonds(np.stack([core[:-1], core[1:]], axis=1), cfg.k_bond, cfg.c_bond)
-        # the core is one continuous rod: nodes closer than a diameter never collide
-        reach = int(math.ceil(2.0 * cfg.core_radius / dx)) + 1
-        near = [(int(core[i]), int(core[j])) for i in range(n)
-                for j in range(i + 2, min(n, i + reach + 1))]
-        if near:
-            w.exclude_pairs(near)
+        core = self._core_nodes()
         if cfg.core_bending:
             trip = [[-1, core[0], core[1]]] + [[core[i - 1], core[i], core[i + 1]]
                                                for i in range(1, n - 1)]
@@ -612,14 +598,17 @@ class Segment:
             parts.beads = self._packed_beads()
         return parts
 
-    def _core_3d(self) -> np.ndarray:
-        """Core nodes on the axis: axial bonds and a clamped discrete elastic rod (bending
-        EI, twist GJ, edge twist inertia ``rho J dx`` times ``mass_scaling``)."""
+    def _core_nodes(self) -> np.ndarray:
+        """Core nodes along the axis (2D or 3D): masses ``rho A dx`` (half at the ends), the
+        base node fixed, axial Kelvin-Voigt bonds; no contact between nodes closer than a
+        diameter (the core is one continuous rod)."""
         cfg = self.config
         w = self.world
         n = cfg.n_core
         dx = cfg.dx
-        core = w.add_particles(self._local(np.arange(n) * dx, np.zeros(n), np.zeros(n)),
+        zero = np.zeros(n)
+        core = w.add_particles(self._local(np.arange(n) * dx, zero,
+                                           zero if self._dim == 3 else None),
                                cfg.core_radius, density=1000.0)
         m = np.full(n, cfg.node_mass)
         m[0] *= 0.5
@@ -632,9 +621,16 @@ class Segment:
                 for j in range(i + 2, min(n, i + reach + 1))]
         if near:
             w.exclude_pairs(near)
+        return core
+
+    def _core_3d(self) -> np.ndarray:
+        """Core nodes on the axis: axial bonds and a clamped discrete elastic rod (bending
+        EI, twist GJ, edge twist inertia ``rho J dx`` times ``mass_scaling``)."""
+        cfg = self.config
+        core = self._core_nodes()
         if cfg.core_bending:
-            inertia = cfg.core_density * cfg.polar_moment * dx * cfg.mass_scaling
-            self._rod = w.add_rod(core, cfg.EI, cfg.GJ, twist_inertia=inertia,
+            inertia = cfg.core_density * cfg.polar_moment * cfg.dx * cfg.mass_scaling
+            self._rod = self.world.add_rod(core, cfg.EI, cfg.GJ, twist_inertia=inertia,
                                   clamp_direction=self._a, clamp_director=self._frame[1])
         return core
 

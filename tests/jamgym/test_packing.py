@@ -491,9 +491,12 @@ def test_frictional_jamming_point_mu_03(frictional_runs):
     # mu = 0.3, quasi-static limit of this protocol: 0.571 (rate-converged, below).
     # Published: 0.593 (Agnolin & Roux 2007, pressure-controlled compression, Hertz-
     # Mindlin); this Hookean DEM finds a looser packing at the same z_J ~ 4.5 (README).
+    # The 0.593 +- 0.01 is NOT met (measured 0.571). Asserted against independent
+    # bounds only: between random loose packing, ~0.55 (Onoda & Liniger, PRL 64, 2727,
+    # 1990; the mu -> inf limit of Silbert 2010), and the frictionless value.
     res = frictional_runs[0.3]
     phis = np.array([r.phi_j for r in res])
-    assert abs(phis.mean() - 0.571) < 0.005
+    assert 0.55 < phis.mean() < 0.60
     assert phis.mean() < np.mean([r.phi_j for r in frictional_runs[0.0]]) - 0.05
     for r in res:
         assert 4.2 < r.z_j < 4.8 and r.min_contacts == 2
