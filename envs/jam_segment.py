@@ -625,33 +625,49 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             return None
         return self._render_frame()
 
-    def _render_frame(self) -> np.ndarray:
+    def _figure(self):
+        """The env's Agg figure (4 x 4 in at 100 dpi, made once), cleared."""
         import matplotlib
 
         matplotlib.use("Agg", force=False)
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.collections import PatchCollection
         from matplotlib.figure import Figure
+
+        if self._fig is None:
+            self._fig = Figure(figsize=(4, 4), dpi=100)
+            FigureCanvasAgg(self._fig)
+        self._fig.clear()
+        return self._fig
+
+    def _bead_force_colours(self) -> np.ndarray:
+        """log10 of each bead's total normal contact force (N, floored at 1e-4): the
+        renderings' colour scale, -4 to 1."""
+        seg = self.segment
+        c = seg.world.contacts()
+        f = np.zeros(seg.world.n)
+        np.add.at(f, c.pairs[:, 0], c.normal_forces)
+        np.add.at(f, c.pairs[:, 1], c.normal_forces)
+        return np.log10(np.maximum(f[seg.parts.beads], 1e-4))
+
+    @staticmethod
+    def _frame_pixels(fig) -> np.ndarray:
+        fig.canvas.draw()
+        return np.ascontiguousarray(np.asarray(fig.canvas.buffer_rgba())[:, :, :3])
+
+    def _render_frame(self) -> np.ndarray:
+        from matplotlib.collections import PatchCollection
         from matplotlib.patches import Circle
 
         seg = self.segment
         cfg = self.config
-        if self._fig is None:
-            self._fig = Figure(figsize=(4, 4), dpi=100)
-            FigureCanvasAgg(self._fig)
-        fig = self._fig
-        fig.clear()
+        fig = self._figure()
         ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
         x = seg.world.positions
         r = seg.world.radii
         beads = seg.parts.beads
         if len(beads):
             # beads coloured by the total normal contact force on them (log scale)
-            c = seg.world.contacts()
-            f = np.zeros(seg.world.n)
-            np.add.at(f, c.pairs[:, 0], c.normal_forces)
-            np.add.at(f, c.pairs[:, 1], c.normal_forces)
-            fb = np.log10(np.maximum(f[beads], 1e-4))
+            fb = self._bead_force_colours()
             pc = PatchCollection([Circle(x[i], r[i]) for i in beads], cmap="viridis",
                                  edgecolor="none")
             pc.set_array(fb)
@@ -679,9 +695,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"v = {self._vacuum:.2f}  a = {self._last_action[1]:.2f}"
                 + (f"  payload {1e3 * self._payload_mass:.0f} g" if self._hung else ""),
                 transform=ax.transAxes, va="top", fontsize=8)
-        fig.canvas.draw()
-        frame = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
-        return np.ascontiguousarray(frame)
+        return self._frame_pixels(fig)
 
     def close(self) -> None:
         self._fig = None

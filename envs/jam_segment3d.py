@@ -265,20 +265,11 @@ class JamSegment3DEnv(JamSegmentEnv):
         """A fixed-camera 3D view: beads coloured by their total normal contact force (log
         scale), membrane nodes (grey, darker under vacuum), the core (blue), the target
         (red dashed) and the tendons (dotted, thicker with their tension)."""
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
         from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the projection)
 
         seg = self.segment
         cfg = self.config
-        if self._fig is None:
-            self._fig = Figure(figsize=(4, 4), dpi=100)
-            FigureCanvasAgg(self._fig)
-        fig = self._fig
-        fig.clear()
+        fig = self._figure()
         ax = fig.add_axes((0.0, 0.0, 1.0, 1.0), projection="3d")
         ax.computed_zorder = False  # drawn in order: sleeve, then core, target, tendons
         x = seg.world.positions
@@ -290,12 +281,8 @@ class JamSegment3DEnv(JamSegmentEnv):
         pt_per_m = 0.7 * fig.get_figwidth() * 72.0 / (2.0 * half)
         beads = seg.parts.beads
         if len(beads):
-            c = seg.world.contacts()
-            f = np.zeros(seg.world.n)
-            np.add.at(f, c.pairs[:, 0], c.normal_forces)
-            np.add.at(f, c.pairs[:, 1], c.normal_forces)
             ax.scatter(x[beads, 0], x[beads, 1], x[beads, 2], s=(1.2 * r[beads] * pt_per_m) ** 2,
-                       c=np.log10(np.maximum(f[beads], 1e-4)), cmap="viridis", vmin=-4.0,
+                       c=self._bead_force_colours(), cmap="viridis", vmin=-4.0,
                        vmax=1.0, depthshade=True, linewidths=0, alpha=0.35)
         shell = np.concatenate([seg.parts.membrane, seg.parts.base_cap, seg.parts.tip_cap])
         if len(shell):
@@ -322,6 +309,4 @@ class JamSegment3DEnv(JamSegmentEnv):
                  f"v = {self._vacuum:.2f}  a = [{tendons}]"
                  + (f"  payload {1e3 * self._payload_mass:.0f} g" if self._hung else ""),
                  va="top", fontsize=7)
-        fig.canvas.draw()
-        frame = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
-        return np.ascontiguousarray(frame)
+        return self._frame_pixels(fig)
