@@ -111,8 +111,8 @@ class JamSegment3DEnv(JamSegmentEnv):
     7.5 s). Each is simulated once per process (25-30 s of CPU for the default segment)
     and cached for every env of the same segment. Default targets: fractions 0.4, 0.6 and
     0.8 of 4 N toward 30, 150 and 270 degrees (three bending planes, three magnitudes):
-    tip 0.150 L off the axis toward 28 degrees, 0.349 L toward 150 degrees and 0.435 L
-    toward 270 degrees (measured; a pull shared by two tendons also compresses the core
+    tip 0.136 L off the axis toward 31 degrees, 0.326 L toward 153 degrees and 0.421 L
+    toward 269 degrees (measured; a pull shared by two tendons also compresses the core
     more, so it bends further than one tendon's pull of the same resultant).
 
     ## Episode End, Arguments
