@@ -18,7 +18,7 @@ def _demo(args: argparse.Namespace) -> int:
 def _figures(args: argparse.Namespace) -> int:
     from jamgym.figures import format_table, proposal_figures
 
-    rows = proposal_figures(out_dir=args.out, cases=args.dim, duration=args.duration,
+    rows = proposal_figures(out_dir=args.out, dim=args.dim, duration=args.duration,
                             seed=args.seed)
     print(format_table(rows))
     print(f"figures written to {args.out}/")

@@ -230,19 +230,21 @@ def _plot_tip(runs: list[Run], title: str, path: Path) -> None:
 
 def proposal_figures(out_dir: str | Path = "out/figures", cases: dict | None = None,
                      duration: float = 0.4, tip_force: float = 0.2, seed: int = 0,
-                     progress: bool = True) -> list[dict]:
+                     progress: bool = True, dim: int = 2) -> list[dict]:
     """Run every case at v = 0 and v = 1, write the three figures per case, return a table
-    (one row per case and vacuum: peak and final tip deflection, mm)."""
+    (one row per case and vacuum: peak and final tip deflection, mm). ``cases`` (name ->
+    config) defaults to the proposal's and the default segment (``dim=2``) or the default
+    3D segment (``dim=3``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     from tqdm import tqdm
 
     if cases is None:
-        cases = {"proposal": SegmentConfig.proposal(), "default": SegmentConfig()}
-    elif not isinstance(cases, dict):  # a dimension
-        cases = {2: {"proposal": SegmentConfig.proposal(), "default": SegmentConfig()},
-                 3: {"default3d": SegmentConfig(dim=3)}}[int(cases)]
+        if dim not in (2, 3):
+            raise ValueError(f"dim={dim!r} must be 2 or 3")
+        cases = {"proposal": SegmentConfig.proposal(), "default": SegmentConfig()} \
+            if dim == 2 else {"default3d": SegmentConfig(dim=3)}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     frames = 80
