@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["AGENTS", "evaluate", "evaluate_agents", "format_table", "make_agent",
+           "paired_differences", "format_paired",
            "plot_episode", "record_video", "add_parser"]
 
 #: the metrics of every episode (see the module docstring)
@@ -62,7 +63,7 @@ def make_agent(agent: Any, env: Any, *, model: str | None = None,
             raise ValueError("agent 'ppo' needs a model: a run directory or a model .zip")
         from agents.train import load_policy  # torch is only needed here
 
-        return load_policy(model)
+        return load_policy(model, env=env)
     from agents.controllers import make_controller
 
     return make_controller(agent, env, **(params or {}))
@@ -303,6 +304,49 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
+def paired_differences(results: dict[str, dict[str, Any]], reference: str | None = None
+                       ) -> tuple[str, dict[str, dict[str, float]]]:
+    """Each agent's return minus ``reference``'s, episode by episode (the same reset seeds):
+    ``(reference, {agent: {"mean", "stderr", "wins", "episodes"}})``.
+
+    ``stderr`` is the standard error of the mean paired difference (sample std / sqrt(n));
+    ``wins`` counts the episodes the agent scored higher. ``reference`` defaults to the
+    controller (not ``ppo``) with the best mean return. Pairing removes the spread that
+    the episodes' different targets and payloads put into every agent alike, so it
+    resolves far smaller differences than the agents' own standard errors.
+    """
+    names = list(results)
+    if reference is None:
+        pool = [n for n in names if not n.startswith("ppo")] or names
+        reference = max(pool, key=lambda n: results[n]["mean_return"])
+    if reference not in results:
+        raise ValueError(f"reference={reference!r} is not one of {', '.join(map(repr, names))}")
+    ref = results[reference]
+    base = np.asarray(ref["returns"], dtype=float)
+    out: dict[str, dict[str, float]] = {}
+    for name in names:
+        r = results[name]
+        if list(r["seeds"]) != list(ref["seeds"]):
+            raise ValueError(f"{name!r} and {reference!r} ran on different seeds: "
+                             "paired differences need the same episodes")
+        d = np.asarray(r["returns"], dtype=float) - base
+        se = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.nan
+        out[name] = {"mean": float(d.mean()), "stderr": se, "wins": int((d > 0).sum()),
+                     "episodes": len(d)}
+    return reference, out
+
+
+def format_paired(results: dict[str, dict[str, Any]], reference: str | None = None) -> str:
+    """:func:`paired_differences` as text lines."""
+    ref, diffs = paired_differences(results, reference)
+    lines = [f"return minus {ref}'s, paired by episode (mean ± standard error, wins):"]
+    for name, d in diffs.items():
+        if name != ref:
+            lines.append(f"  {name}: {d['mean']:+.3f} ± {d['stderr']:.3f} "
+                         f"({d['wins']}/{d['episodes']})")
+    return "\n".join(lines)
+
+
 def write_results(results: dict[str, dict[str, Any]], out_dir: str | Path) -> tuple[Path, Path]:
     """Write ``results.json`` (every field but the traces) and ``results.csv`` (one row per
     agent: the summary fields) in ``out_dir``; returns both paths."""
@@ -489,6 +533,8 @@ def _run(args: argparse.Namespace) -> int:
     print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
     print(format_table(results))
+    if len(results) > 1:
+        print(format_paired(results))
     jpath, cpath = write_results(results, args.out)
     print(f"wrote {jpath} and {cpath}")
     for name, r in results.items():

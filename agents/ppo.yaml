@@ -38,6 +38,12 @@ default:
   eval_freq: 10000        # env steps between evaluations (0: none)
   eval_episodes: 10       # episodes per evaluation, held-out seeds 10000 + i
   checkpoint_freq: 10000  # env steps between checkpoints (0: only the final one)
+  # residual PPO (agents/residual.py): the policy adds at most residual_scale (env action
+  # units) to this controller's action (a name of agents.controllers.CONTROLLERS, its
+  # arguments in residual_params) and sees that action; null: the policy is the action
+  residual: null
+  residual_scale: 0.3
+  residual_params: {}
 
 # Budget: the DEM physics is slow (~9 control steps/s per core for the default segment,
 # ~17/s on 2 cores with the native vector env), so the default run is 50k env steps: about
@@ -85,6 +91,14 @@ JamSegment-v0:
   eval_freq: 10000
   eval_episodes: 8
   checkpoint_freq: 10000
+  # residual PPO on the default PID (agents/residual.py): from scratch, 50k steps of PPO
+  # did not learn to track as well as the PID does (it lost to it by 0.23 +- 0.25; see the
+  # README). On top of the PID the policy starts at its return and learns the correction:
+  # when and how much to jam, and the tendon that the jam and the payload call for.
+  # 0.3 of the action range either way: the vacuum from the gate's 0 / 0.4 to 0-0.7, the
+  # tendon +- 0.45 N; with log_std_init -1 the exploration noise is 0.11 of the range
+  residual: pid
+  residual_scale: 0.3
 
 # Budget: the 3D segment is dearer per control step than the planar one: its default
 # control step is 0.1 s of physics (0.02 s x time_scale 5, see envs/jam_segment3d.py),

@@ -24,6 +24,13 @@ A run directory holds:
                                       tensorboard is installed)
 ====================================  ==================================================
 
+With the hyperparameter ``residual`` (``JamSegment-v0``'s default: ``pid``; ``--residual``
+on the command line, ``none`` to turn it off) the policy is residual
+(:mod:`agents.residual`): :class:`agents.residual.ResidualVecEnv` sits between the adapter
+and ``VecMonitor``, the env gets the controller's action plus ``residual_scale`` times the
+policy's, and :func:`load_policy` returns an :class:`agents.residual.ResidualPolicy` that
+applies the same rule in ``jamgym evaluate``.
+
 Evaluations and checkpoints happen at rollout boundaries (after a PPO update), at the
 first boundary at or after each multiple of their frequency, so that a checkpoint is an
 exact point to resume from. Training seeds are ``seed + i`` for env ``i`` (``seed`` in
@@ -128,6 +135,21 @@ def _check_learning_rate(name: str, value: Any) -> float | str:
 _ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 
 
+def _controller_names() -> tuple[str, ...]:
+    from agents.controllers import CONTROLLERS
+
+    return tuple(CONTROLLERS)
+
+
+def _check_params(name: str, value: Any) -> dict[str, Any]:
+    """A mapping of controller keyword arguments (checked by the controller itself)."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+        raise TypeError(f"{name} must be a mapping of controller arguments, got {value!r}")
+    return dict(value)
+
+
 def _spec() -> dict[str, Any]:
     """Validator of every hyperparameter key (nested dicts for the dict-valued keys)."""
     from jamgym._checks import check_choice, check_int, check_real
@@ -177,6 +199,9 @@ def _spec() -> dict[str, Any]:
         "eval_freq": integer(0),
         "eval_episodes": integer(1),
         "checkpoint_freq": integer(0),
+        "residual": optional(choice(*_controller_names())),
+        "residual_scale": real(0.0, 1.0, lo_open=True),
+        "residual_params": _check_params,
     }
 
 
@@ -537,7 +562,7 @@ def _versions() -> dict[str, str]:
 
 
 def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_freq,
-              eval_episodes, checkpoint_freq, env_id=ENV_ID) -> _Plan:
+              eval_episodes, checkpoint_freq, env_id=ENV_ID, residual=None) -> _Plan:
     from jamgym._checks import check_int
 
     env_id = _check_env_id(env_id)
@@ -546,6 +571,9 @@ def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_fr
     hp = resolve_hyperparams(hyperparams, env_id=env_id, n_envs=n_envs, eval_freq=eval_freq,
                              eval_episodes=eval_episodes, checkpoint_freq=checkpoint_freq,
                              n_timesteps=timesteps)
+    if residual is not None:  # "none": a plain policy (the YAML's residual overridden)
+        hp = _validate(_merge(hp, {"residual": None if residual == "none" else residual},
+                              "arguments"))
     try:
         seed = check_int("seed", 0 if seed is None else seed, 0, EVAL_SEED_BASE - hp["n_envs"])
     except ValueError as err:
@@ -728,17 +756,40 @@ def _make_envs(plan: _Plan):
     hp = plan.hp
     kw = _make_env_kwargs(plan.env_kwargs)
     norm = hp["normalize"]
-    train_env = VecMonitor(make_sb3_vec_env(hp["n_envs"], rescale_actions=hp["rescale_actions"],
-                                            env_id=plan.env_id, **kw))
+
+    def make(n: int):
+        if hp["residual"] is None:
+            return make_sb3_vec_env(n, rescale_actions=hp["rescale_actions"],
+                                    env_id=plan.env_id, **kw)
+        from agents.controllers import make_controller
+        from agents.residual import ResidualVecEnv
+
+        base = make_sb3_vec_env(n, rescale_actions=False, env_id=plan.env_id, **kw)
+        try:
+            controller = make_controller(hp["residual"], base.venv, **hp["residual_params"])
+        except (TypeError, ValueError) as err:
+            base.close()
+            raise TrainConfigError(f"residual_params={hp['residual_params']!r} for the "
+                                   f"{hp['residual']!r} controller: {err}") from err
+        return ResidualVecEnv(base, controller, hp["residual_scale"])
+
+    train_env = VecMonitor(make(hp["n_envs"]))
     eval_env = None
     if hp["eval_freq"] > 0:
         n_eval = min(hp["eval_episodes"], MAX_EVAL_ENVS)
         eval_env = VecNormalize(
-            VecMonitor(make_sb3_vec_env(n_eval, rescale_actions=hp["rescale_actions"],
-                                        env_id=plan.env_id, **kw)),
+            VecMonitor(make(n_eval)),
             training=False, norm_obs=norm.get("norm_obs", True), norm_reward=False,
             clip_obs=norm.get("clip_obs", 10.0), gamma=hp["gamma"])
     return train_env, eval_env
+
+
+def _residual_info(hp: dict[str, Any]) -> dict[str, Any] | None:
+    """What a saved model needs to rebuild its residual rule (None: a plain policy)."""
+    if hp["residual"] is None:
+        return None
+    return {"controller": hp["residual"], "params": dict(hp["residual_params"]),
+            "scale": float(hp["residual_scale"])}
 
 
 def _logger(run_dir: Path, suffix: str, verbose: int):
@@ -778,6 +829,8 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
     try:
         try:
             train_env, eval_env = _make_envs(plan)
+        except TrainConfigError:
+            raise
         except (TypeError, ValueError) as err:
             raise TrainConfigError(f"env_kwargs={plan.env_kwargs!r}: {err}") from err
         resumed = plan.resume_step is not None
@@ -799,8 +852,12 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
             venv = VecNormalize(train_env, training=True, gamma=hp["gamma"], **norm)
             model = PPO(env=venv, seed=plan.seed, verbose=0, **_ppo_kwargs(hp))
             env_space = train_env.unwrapped.env_action_space
-            # stored in the model file, read by load_policy (actions in the env's units)
-            model.jamgym_env_action_space = env_space if hp["rescale_actions"] else None
+            # stored in the model file, read by load_policy (actions in the env's units; a
+            # residual policy's are corrections, mapped by agents.residual.ResidualPolicy)
+            residual = _residual_info(hp)
+            model.jamgym_env_action_space = env_space if hp["rescale_actions"] and \
+                residual is None else None
+            model.jamgym_residual = residual
             remaining, suffix = plan.timesteps, ""
         else:
             step = plan.resume_step
@@ -859,7 +916,7 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
           eval_freq: int | None = None, eval_episodes: int | None = None,
           checkpoint_freq: int | None = None, *, progress: bool = False, verbose: int = 0,
           callback: Any = None, command: str | None = None,
-          env_id: str | None = None) -> Path:
+          env_id: str | None = None, residual: str | None = None) -> Path:
     """Train PPO on ``env_id`` (``"JamSegment-v0"``, the default, or ``"JamSegment3D-v0"``;
     its section of ``agents/ppo.yaml``); returns the run directory.
 
@@ -871,19 +928,21 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
     (mapping or YAML file). ``resume``: a run directory to continue from its last
     checkpoint, with its own settings (only ``timesteps`` may change the target).
     ``callback``: extra SB3 callback(s); ``command``: the line written to ``command.txt``.
+    ``residual``: a controller name to train a residual policy on (:mod:`agents.residual`),
+    or ``"none"`` for a plain policy, overriding the hyperparameter ``residual``.
     Raises :class:`TrainConfigError` (a ``ValueError``) on bad input.
     """
     given = {"n_envs": n_envs, "seed": seed, "out_dir": out_dir, "env_kwargs": env_kwargs,
              "hyperparams": hyperparams, "eval_freq": eval_freq,
              "eval_episodes": eval_episodes, "checkpoint_freq": checkpoint_freq,
-             "env_id": env_id}
+             "env_id": env_id, "residual": residual}
     try:
         if resume is not None:
             plan = _plan_resume(resume, timesteps, given)
         else:
             plan = _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams,
                              eval_freq, eval_episodes, checkpoint_freq,
-                             ENV_ID if env_id is None else env_id)
+                             ENV_ID if env_id is None else env_id, residual)
     except TrainConfigError:
         raise
     except (TypeError, ValueError, FileNotFoundError) as err:
@@ -987,11 +1046,15 @@ def _stats_for(model_path: Path) -> Path:
                             + ", ".join(repr(str(c)) for c in candidates))
 
 
-def load_policy(path: str | os.PathLike, device: str = "cpu") -> PolicyPredictor:
+def load_policy(path: str | os.PathLike, device: str = "cpu", env: Any = None) -> Any:
     """A trained policy from a run directory (its ``best_model.zip``, else
     ``last_model.zip``, else its latest checkpoint) or a model ``.zip`` (statistics: the
     matching ``*vecnormalize*.pkl`` beside it, ``vecnormalize.pkl`` beside it or in the
-    run directory above)."""
+    run directory above).
+
+    Returns a :class:`PolicyPredictor`, or for a residual run (hyperparameter
+    ``residual``) an :class:`agents.residual.ResidualPolicy` over it, whose controller is
+    built for ``env`` (the env or vector env it will run on: required then)."""
     from stable_baselines3 import PPO
 
     p = Path(path)
@@ -1012,7 +1075,20 @@ def load_policy(path: str | os.PathLike, device: str = "cpu") -> PolicyPredictor
     with stats_path.open("rb") as f:
         vec_normalize = pickle.load(f)
     model = PPO.load(model_path, device=device)
-    return PolicyPredictor(model, vec_normalize, model_path, stats_path)
+    policy = PolicyPredictor(model, vec_normalize, model_path, stats_path)
+    residual = getattr(model, "jamgym_residual", None)
+    if residual is None:
+        return policy
+    if env is None:
+        raise ValueError(f"{str(model_path)!r} is a residual policy on the "
+                         f"{residual['controller']!r} controller: load_policy needs env= (the "
+                         "env or vector env it runs on) to build that controller")
+    from agents.controllers import make_controller
+    from agents.residual import ResidualPolicy
+
+    space = getattr(env, "single_action_space", None) or env.action_space
+    controller = make_controller(residual["controller"], env, **residual["params"])
+    return ResidualPolicy(policy, controller, residual["scale"], space)
 
 
 # ====================================================================== command line
@@ -1020,7 +1096,8 @@ _CLI_OPTIONS = (("--env", "env"), ("--timesteps", "timesteps"), ("--n-envs", "n_
                 ("--seed", "seed"),
                 ("--resume", "resume"), ("--out", "out"), ("--env-kwargs", "env_kwargs"),
                 ("--eval-freq", "eval_freq"), ("--eval-episodes", "eval_episodes"),
-                ("--checkpoint-freq", "checkpoint_freq"), ("--hyperparams", "hyperparams"))
+                ("--checkpoint-freq", "checkpoint_freq"), ("--hyperparams", "hyperparams"),
+                ("--residual", "residual"))
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -1043,7 +1120,7 @@ def _cmd_ppo(args: argparse.Namespace) -> int:
                     hyperparams=args.hyperparams, eval_freq=args.eval_freq,
                     eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
                     progress=not args.no_progress, verbose=0 if args.quiet else 1 + args.verbose,
-                    command=command, env_id=args.env)
+                    command=command, env_id=args.env, residual=args.residual)
     except TrainConfigError as err:
         print(f"jamgym train ppo: error: {err}", file=sys.stderr)
         return 2
@@ -1090,6 +1167,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--hyperparams", metavar="YAML", default=None,
                    help="YAML file of hyperparameter overrides (flat, or keyed by default / "
                         "env id like agents/ppo.yaml)")
+    q.add_argument("--residual", metavar="CONTROLLER", default=None,
+                   help="train a residual policy on this controller (pid, bang-bang, ...), "
+                        "or 'none' for a plain policy (default: the YAML's residual; "
+                        "JamSegment-v0: pid)")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.add_argument("--quiet", action="store_true", help="print only the run directory")
     q.add_argument("-v", "--verbose", action="count", default=0,

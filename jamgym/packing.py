@@ -689,7 +689,8 @@ def frictional_jamming_point(
         phi_start: float = 0.45, size_ratio: float = 1.0, fraction_small: float = 0.5,
         restitution: float = 1e-4, damping: float = 0.02, dt_fraction: float = 0.04,
         pressure_tol: float = 0.01, energy_tol: float = 1e-8, force_tol: float = 1e-3,
-        max_steps: int = 20_000_000, progress: bool = False) -> FrictionalJammingResult:
+        max_steps: int = 20_000_000, progress: bool = False,
+        tangential_ratio: float = 2.0 / 7.0) -> FrictionalJammingResult:
     """Jamming packing fraction of frictional soft spheres by pressure-controlled
     compression of a granular gas (DEM with Coulomb friction and tangential history).
 
@@ -731,6 +732,8 @@ def frictional_jamming_point(
         pressure_tol, energy_tol, force_tol: the static-state criteria above.
         max_steps: budget of DEM steps.
         progress: show a tqdm progress bar.
+        tangential_ratio: ``k_t / k_n``, in (0, 1] (default 2/7, Silbert et al. 2001;
+            Mindlin's ratio ``2 (1 - nu) / (2 - nu)`` is 0.82 for nu = 0.3).
 
     Raises:
         PackingError: when the budget ends before every target is a static state.
@@ -759,6 +762,7 @@ def frictional_jamming_point(
     energy_tol = check_real("energy_tol", energy_tol, 0.0, None, lo_open=True)
     force_tol = check_real("force_tol", force_tol, 0.0, 1.0, lo_open=True)
     max_steps = check_int("max_steps", max_steps, 1, None)
+    tangential_ratio = check_real("tangential_ratio", tangential_ratio, 0.0, 1.0, lo_open=True)
 
     rng = np.random.default_rng(seed)
     r0 = Bidisperse(0.5, size_ratio, fraction_small)(rng, n)
@@ -776,7 +780,7 @@ def frictional_jamming_point(
 
     le = math.log(restitution)
     zeta = -le / math.sqrt(math.pi**2 + le**2)
-    kt = 2.0 / 7.0
+    kt = tangential_ratio
     contact = ContactModel(stiffness=1.0, restitution=restitution, friction=friction,
                            tangential_stiffness=kt, limit_damping=True,
                            tangential_damping_rate=2.0 * zeta * math.sqrt(kt / 0.5))

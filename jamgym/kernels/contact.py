@@ -30,6 +30,13 @@ from ..config import (
     P_MU_R,
 )
 
+#: Floating-point flags of the force loops: ``contract`` lets LLVM fuse ``a * b + c`` into
+#: fused multiply-adds (FMA; one rounding instead of two). It changes results only in the
+#: last bits, keeps IEEE NaN/inf semantics (divergence is still detected) and is
+#: deterministic; it makes the pair loop ~20 % faster (benchmarks/README.md). Every loop that
+#: evaluates :func:`interact` (serial, parallel, report) uses the same flags.
+FASTMATH = {"contract"}  # a set: what Numba accepts (not a frozenset)
+
 
 @njit(cache=True, inline="always")
 def interact(cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz, wrx, wry, wrz,
@@ -147,7 +154,7 @@ def pair_geometry(x, i, j, period):
     return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f, t):
     """Accumulate pair contact forces ``f`` (N) and torques ``t`` (N m) over a half list.
 
@@ -263,7 +270,7 @@ def wall_contact(x, v, w, rad, i, wp, wn, wv, k):
     return delta, nx, ny, nz, c, vrx, vry, vrz
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t):
     """Accumulate particle-wall contact forces and torques (walls are rigid, infinite mass)."""
     n = rad.shape[0]
@@ -314,7 +321,7 @@ def wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, 
                 t[i, 2] += g2
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def pair_report(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, out_ij, out_f):
     """List touching pairs without changing any history.
 
@@ -366,7 +373,7 @@ def pair_report(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, ou
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def wall_report(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, out_ij, out_f):
     """List particle-wall contacts (same columns as :func:`pair_report`); returns the count."""
     n = rad.shape[0]

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..config import P_MU_R
-from .contact import interact, pair_geometry, wall_contact
+from .contact import FASTMATH, interact, pair_geometry, wall_contact
 
 
 @njit(cache=True)
@@ -40,7 +40,7 @@ def reverse_index(start, nbr, n):
     return rstart, rk
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
 def pair_forces_par(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f, t,
                     rstart, rk, pf, rows):
     """Two-phase pair forces, bit-identical to :func:`contact.pair_forces`.
@@ -155,7 +155,7 @@ def pair_forces_par(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt
         t[j, 2] = s5 + rows[j, 5]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
 def wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t):
     """Particle-wall forces, one particle per iteration (no races)."""
     n = rad.shape[0]
@@ -201,7 +201,7 @@ def wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, 
                 t[i, 2] += g2
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
 def compute_forces_par(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
                        period, wp, wn, wv, whist, wrhist, cp, wcp, dt, rstart, rk, pf, rows):
     """Parallel f = external + contact forces, t = contact torques."""

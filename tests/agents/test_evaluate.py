@@ -81,6 +81,8 @@ def test_cli_all_agents_and_video(tmp_path, capsys):
     assert list(results) == ["pid", "bang-bang", "never-jam", "always-jam", "open-loop"]
     table = capsys.readouterr().out
     assert all(name in table for name in results)
+    best = max(results, key=lambda n: results[n]["mean_return"])
+    assert f"return minus {best}'s, paired by episode" in table
     # every agent met the same episode
     assert len({r["per_episode"][0]["payload_mass"] for r in results.values()}) == 1
     gif_dir = tmp_path / "gif"
@@ -96,3 +98,26 @@ def test_cli_all_agents_and_video(tmp_path, capsys):
 def test_cli_rejects_ppo_without_a_model(tmp_path):
     with pytest.raises(SystemExit, match="--model"):
         main(["evaluate", "--agent", "ppo", "--out", str(tmp_path)])
+
+
+def test_paired_differences_against_a_hand_computed_example():
+    from agents.evaluate import format_paired, paired_differences
+
+    seeds = [0, 1, 2, 3]
+    res = {"pid": {"mean_return": -2.0, "returns": [-1.0, -3.0, -2.0, -2.0], "seeds": seeds},
+           "bang-bang": {"mean_return": -4.0, "returns": [-3.0, -5.0, -4.0, -4.0],
+                         "seeds": seeds},
+           "ppo": {"mean_return": -1.0, "returns": [-0.5, -2.0, -1.5, 0.0], "seeds": seeds}}
+    ref, d = paired_differences(res)
+    assert ref == "pid"  # the best controller; ppo is never the default reference
+    # ppo - pid = [0.5, 1.0, 0.5, 2.0]: mean 1.0, sample std sqrt(0.5), se sqrt(0.5)/2
+    assert d["ppo"]["mean"] == pytest.approx(1.0)
+    assert d["ppo"]["stderr"] == pytest.approx(np.sqrt(0.5) / 2)
+    assert d["ppo"]["wins"] == 4 and d["bang-bang"]["wins"] == 0
+    assert d["bang-bang"]["stderr"] == 0.0 and d["pid"]["mean"] == 0.0
+    assert "ppo: +1.000 ± 0.354 (4/4)" in format_paired(res)
+    with pytest.raises(ValueError, match="different seeds"):
+        paired_differences({**res, "x": {"mean_return": 0.0, "returns": [0.0] * 4,
+                                         "seeds": [9, 1, 2, 3]}})
+    with pytest.raises(ValueError, match="reference='foo' is not one of"):
+        paired_differences(res, "foo")

@@ -30,7 +30,7 @@ TINY = {"config": {"sleeve": False, "membrane": False}, "control_period": 0.005,
 #: the same, as env arguments
 TINY_ENV = {**TINY, "config": SegmentConfig(**TINY["config"])}
 HP = {"n_steps": 32, "batch_size": 32, "n_epochs": 2,
-      "policy_kwargs": {"net_arch": [16]}}
+      "policy_kwargs": {"net_arch": [16]}, "residual": None}  # a plain policy (see test_residual)
 #: a rollout is n_steps * n_envs = 64 steps
 RUN = dict(n_envs=2, env_kwargs=TINY, hyperparams=HP, eval_freq=64, eval_episodes=2,
            checkpoint_freq=128)
@@ -362,7 +362,13 @@ def test_cli_train_ppo_writes_the_run_files(tmp_path, capsys):
 
     cfg = yaml.safe_load((run / "config.yaml").read_text())
     assert cfg["hyperparams"]["n_epochs"] == 1 and cfg["hyperparams"]["checkpoint_freq"] == 64
-    assert load_policy(run).predict(np.zeros(124, np.float32))[0].shape == (2,)
+    # the YAML's default for JamSegment-v0: a residual policy on the PID, which needs its env
+    assert cfg["hyperparams"]["residual"] == "pid"
+    with pytest.raises(ValueError, match="needs env="):
+        load_policy(run)
+    venv = make_vector_env(1, **TINY_ENV)
+    assert load_policy(run, env=venv).predict(np.zeros(124, np.float32))[0].shape == (2,)
+    venv.close()
 
     assert main(["train", "ppo", "--timesteps", "0", "--out", str(tmp_path / "x")]) == 2
     assert "timesteps=0 is outside the valid range" in capsys.readouterr().err

@@ -288,11 +288,14 @@ def snapshot(w: World) -> np.ndarray:
                            np.ravel(w.angular_velocities)])
 
 
-def assert_trajectories_agree(a: World, b: World, length: float, x_rtol=1e-12, v_rtol=1e-10):
+def assert_trajectories_agree(a: World, b: World, length: float, x_rtol=1e-12, v_rtol=1e-9):
     """Positions agree to ``x_rtol`` of the box size (modulo periods), velocities and
     angular velocities to ``v_rtol`` of their largest magnitude. (Summation order differs
     between list schedules, and a dense frictional pile amplifies rounding
-    exponentially, so velocities are compared a little more loosely, over a short run.)"""
+    exponentially, so velocities are compared a little more loosely, over a short run.
+    The force loops' fused multiply-adds (``kernels.contact.FASTMATH``) round a pair
+    differently when i and j swap roles: 600 steps then reach 1.05e-10 in the 2D Verlet
+    pile, against 1e-6 and more for the negative control.)"""
     d = a.positions - b.positions
     for ax, period in enumerate(world_period(a)):
         if period > 0:

@@ -1,0 +1,149 @@
+"""Residual PPO: a learned correction on top of a baseline controller.
+
+Residual policy learning (Silver et al. 2018, arXiv:1812.06298; Johannink et al., ICRA
+2019) trains the policy to add a bounded correction to a fixed controller's action instead
+of producing the whole action. The policy starts where the controller is (its action mean
+starts at zero) and only has to learn what the controller gets wrong, which takes far
+fewer samples than learning to track a shape from scratch: the DEM physics gives
+``JamSegment-v0`` about 17 env steps per second on two cores, so a run has tens of
+thousands of samples, not millions.
+
+With the controller ``C`` (one of :data:`agents.controllers.CONTROLLERS`, its memory carried
+per env exactly as in ``jamgym evaluate``), the residual scale ``s`` and the policy's
+output ``r`` in ``[-1, 1]``, the env gets
+
+    ``a = clip(C(o) + s * r, low, high)``
+
+and the policy observes ``o`` followed by ``C(o)`` (so it sees what it corrects). Both the
+training env (:class:`ResidualVecEnv`, an SB3 ``VecEnvWrapper``) and a loaded policy
+(:class:`ResidualPolicy`, SB3's ``predict`` interface) apply this same rule.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvStepReturn, VecEnvWrapper
+
+__all__ = ["ResidualVecEnv", "ResidualPolicy", "residual_action", "augment_space"]
+
+
+def residual_action(base: np.ndarray, residual: np.ndarray, scale: np.ndarray,
+                    low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """``clip(base + scale * clip(residual, -1, 1), low, high)`` as float32."""
+    r = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
+    a = np.asarray(base, dtype=np.float64) + scale * r
+    return np.clip(a, low, high).astype(np.float32)
+
+
+def augment_space(observation_space: spaces.Box, action_space: spaces.Box) -> spaces.Box:
+    """The observation space followed by the controller's action (its bounds)."""
+    low = np.concatenate([observation_space.low.ravel(), action_space.low.ravel()])
+    high = np.concatenate([observation_space.high.ravel(), action_space.high.ravel()])
+    return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+
+def _scale(scale: Any, n: int) -> np.ndarray:
+    s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (n,)).copy()
+    if not np.all(np.isfinite(s)) or np.any(s <= 0.0):
+        raise ValueError(f"residual_scale={scale!r} must be positive and finite")
+    return s
+
+
+class ResidualVecEnv(VecEnvWrapper):
+    """An SB3 ``VecEnv`` whose actions are residuals on ``controller``'s actions.
+
+    ``venv``: an SB3 ``VecEnv`` with the env's own ``Box`` actions (not rescaled);
+    ``controller``: a :class:`agents.controllers.Controller` built for that env;
+    ``scale``: the residual's largest magnitude per action component, in the env's action
+    units (a scalar or one value per component). Actions are ``Box(-1, 1)`` of the env's
+    action shape; observations are the env's followed by the controller's action (see the
+    module docstring). The controller's memory is reset where an episode starts (at
+    :meth:`reset` and after each finished episode), as in ``jamgym evaluate``.
+    """
+
+    def __init__(self, venv: VecEnv, controller: Any, scale: Any) -> None:
+        env_space = venv.action_space
+        if not isinstance(env_space, spaces.Box):
+            raise TypeError(f"ResidualVecEnv needs a Box action space, got {env_space}")
+        self.controller = controller
+        self.env_action_space = env_space
+        self._low = env_space.low.astype(np.float64)
+        self._high = env_space.high.astype(np.float64)
+        self.scale = _scale(scale, int(np.prod(env_space.shape)))
+        super().__init__(venv, observation_space=augment_space(venv.observation_space,
+                                                               env_space),
+                         action_space=spaces.Box(-1.0, 1.0, env_space.shape, dtype=np.float32))
+        self._state: np.ndarray | None = None
+        self._base: np.ndarray | None = None
+
+    def _control(self, obs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """The controller's actions for ``obs`` (advancing its memory) and the augmented
+        observations."""
+        self._base, self._state = self.controller.predict(obs, state=self._state,
+                                                          episode_start=starts)
+        return np.concatenate([obs, self._base], axis=1).astype(np.float32)
+
+    def reset(self) -> np.ndarray:
+        obs = np.asarray(self.venv.reset())
+        self._state = None
+        return self._control(obs, np.ones(self.num_envs, dtype=bool))
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self._base is None:
+            raise RuntimeError("ResidualVecEnv.step_async called before reset")
+        self.venv.step_async(residual_action(self._base, actions, self.scale, self._low,
+                                             self._high))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        obs = np.asarray(obs)
+        for i in np.flatnonzero(dones):
+            final = infos[i].get("terminal_observation")
+            if final is not None:  # what the controller would have done next, memory kept
+                base, _ = self.controller.predict(np.asarray(final), state=self._state[i])
+                infos[i]["terminal_observation"] = np.concatenate([final, base]) \
+                    .astype(np.float32)
+        return self._control(obs, np.asarray(dones, dtype=bool)), rewards, dones, infos
+
+
+class ResidualPolicy:
+    """A trained residual policy: ``controller`` plus ``scale`` times ``policy``'s output.
+
+    ``policy``: a :class:`agents.train.PolicyPredictor` whose model acts in ``[-1, 1]`` on
+    the augmented observation; ``controller``: the controller it was trained on, built for
+    the env it runs on; ``scale``: as in :class:`ResidualVecEnv`. :meth:`predict` has SB3's
+    signature, takes the env's observations and returns the env's actions; its ``state``
+    is the controller's memory (reset by ``episode_start``), so ``jamgym evaluate`` and SB3's
+    ``evaluate_policy`` run it as they run the controllers.
+    """
+
+    def __init__(self, policy: Any, controller: Any, scale: Any, action_space: spaces.Box
+                 ) -> None:
+        self.policy = policy
+        self.controller = controller
+        self.action_space = action_space
+        self._low = action_space.low.astype(np.float64)
+        self._high = action_space.high.astype(np.float64)
+        self.scale = _scale(scale, int(np.prod(action_space.shape)))
+        self.model = policy.model
+        self.model_path = policy.model_path
+        self.config = policy.config
+        self.env_kwargs = policy.env_kwargs
+
+    def predict(self, observation: np.ndarray, state: Any = None,
+                episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Action(s) for one observation or a batch, in env units; ``state``: the
+        controller's memory."""
+        obs = np.asarray(observation, dtype=np.float32)
+        base, state = self.controller.predict(obs, state=state, episode_start=episode_start)
+        x = np.concatenate([obs, base], axis=-1)
+        r, _ = self.policy.predict(x, deterministic=deterministic)
+        return residual_action(base, r, self.scale, self._low, self._high), state
+
+    def __repr__(self) -> str:
+        return (f"ResidualPolicy({str(self.model_path)!r}, "
+                f"controller={type(self.controller).__name__})")

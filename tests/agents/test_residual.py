@@ -1,0 +1,182 @@
+"""Residual PPO (``agents/residual.py``): the training wrapper and the loaded policy apply one
+rule, a zero residual replays the controller exactly, and a run trains, resumes, reloads
+and evaluates through the same paths as a plain policy.
+
+Cheap segment (no sleeve, no membrane) and 10-step episodes, as in ``test_train.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.controllers import make_controller  # noqa: E402
+from agents.residual import ResidualPolicy, ResidualVecEnv, residual_action  # noqa: E402
+from agents.sb3_vec import make_sb3_vec_env  # noqa: E402
+from agents.train import TrainConfigError, load_policy, train  # noqa: E402
+from envs.vector import make_vector_env  # noqa: E402
+from jamgym import SegmentConfig  # noqa: E402
+
+TINY = {"config": {"sleeve": False, "membrane": False}, "control_period": 0.005,
+        "episode_length": 10}
+TINY_ENV = {**TINY, "config": SegmentConfig(**TINY["config"])}
+HP = {"n_steps": 32, "batch_size": 32, "n_epochs": 2, "policy_kwargs": {"net_arch": [16]},
+      "residual": "pid", "residual_scale": 0.3}
+RUN = dict(n_envs=2, env_kwargs=TINY, hyperparams=HP, eval_freq=64, eval_episodes=2,
+           checkpoint_freq=64)
+
+
+@pytest.fixture(scope="module")
+def residual_run(tmp_path_factory):
+    return train(timesteps=128, seed=5, out_dir=tmp_path_factory.mktemp("res") / "run", **RUN)
+
+
+def _controller_rollout(n_steps: int, seeds: list[int]):
+    """The PID alone on the Gymnasium vector env: observations, rewards, actions."""
+    import gymnasium as gym
+
+    venv = make_vector_env(len(seeds), autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+                           **TINY_ENV)  # as the SB3 adapter: the next episode's first obs
+    pid = make_controller("pid", venv)
+    obs, _ = venv.reset(seed=seeds)
+    state, start = None, np.ones(len(seeds), dtype=bool)
+    out = []
+    for _ in range(n_steps):
+        act, state = pid.predict(obs, state=state, episode_start=start)
+        obs, rew, term, trunc, _ = venv.step(act)
+        start = term | trunc
+        out.append((obs.copy(), rew.copy(), act.copy()))
+    venv.close()
+    return out
+
+
+def test_zero_residual_replays_the_controller_across_episode_ends():
+    seeds = [7, 8]
+    ref = _controller_rollout(14, seeds)  # 10-step episodes: one autoreset inside
+    base = make_sb3_vec_env(2, **TINY_ENV)
+    env = ResidualVecEnv(base, make_controller("pid", base.venv), 0.3)
+    env.seed(seeds[0])
+    obs = env.reset()
+    n_obs = base.observation_space.shape[0]
+    assert env.observation_space.shape == (n_obs + 2,)
+    assert env.action_space.low.tolist() == [-1, -1] and env.action_space.high.tolist() == [1, 1]
+    for k, (ref_obs, ref_rew, ref_act) in enumerate(ref):
+        # the augmented observation carries the action the controller is about to take
+        np.testing.assert_array_equal(obs[:, n_obs:], ref_act)
+        env.step_async(np.zeros((2, 2), np.float32))
+        obs, rew, dones, infos = env.step_wait()
+        np.testing.assert_array_equal(obs[:, :n_obs], ref_obs)
+        np.testing.assert_array_equal(rew, ref_rew.astype(np.float32))
+        assert dones.tolist() == [k == 9] * 2
+        if k == 9:
+            assert infos[0]["terminal_observation"].shape == (n_obs + 2,)
+    env.close()
+
+
+def test_residual_moves_the_action_by_scale_and_clips_it():
+    base = make_sb3_vec_env(1, **TINY_ENV)
+    pid = make_controller("pid", base.venv)
+    env = ResidualVecEnv(base, pid, (0.2, 0.5))
+    n_obs = base.observation_space.shape[0]
+    obs = env.reset()
+    a0 = obs[0, n_obs:].astype(np.float64)
+    env.step_async(np.array([[1.0, -3.0]], np.float32))  # -3 is clipped to -1
+    obs, *_ = env.step_wait()
+    applied = obs[0, base.venv.observation_structure["last_action"]]
+    want = np.clip(a0 + np.array([0.2, -0.5]), 0.0, 1.0)
+    np.testing.assert_allclose(applied, want, atol=1e-7)
+    np.testing.assert_allclose(residual_action([0.9, 0.1], [1.0, 1.0], 0.3, 0.0, 1.0),
+                               [1.0, 0.4], atol=1e-7)
+    with pytest.raises(ValueError, match="residual_scale"):
+        ResidualVecEnv(base, pid, 0.0)
+    env.close()
+
+
+def test_residual_run_starts_at_the_controller_and_loads_with_its_env(residual_run):
+    import csv
+
+    from agents.evaluate import evaluate
+
+    with (residual_run / "evaluations.csv").open() as f:
+        first = next(csv.DictReader(f))
+    pid = evaluate("pid", episodes=2, seed=10_000, env_kwargs=TINY_ENV, num_envs=2)
+    # the fresh policy's mean residual is ~0 (SB3's 0.01 gain on the action layer)
+    assert float(first["mean_return"]) == pytest.approx(pid["mean_return"], rel=2e-3)
+
+    with pytest.raises(ValueError, match="residual policy on the 'pid' controller.*env="):
+        load_policy(residual_run)
+    venv = make_vector_env(2, **TINY_ENV)
+    policy = load_policy(residual_run, env=venv)
+    assert isinstance(policy, ResidualPolicy)
+    obs, _ = venv.reset(seed=[1, 2])
+    act, state = policy.predict(obs, episode_start=np.ones(2, bool))
+    base, _ = make_controller("pid", venv).predict(obs, episode_start=np.ones(2, bool))
+    assert act.shape == (2, 2) and np.all((act >= 0) & (act <= 1))
+    assert np.all(np.abs(act - base) <= 0.3 + 1e-6)
+    assert state.shape == (2, policy.controller.state_size)
+    venv.close()
+
+
+def test_loaded_policy_replays_the_training_time_evaluation(residual_run):
+    """jamgym evaluate (ResidualPolicy on the Gymnasium vector env) and the run's own
+    evaluation (the model on ResidualVecEnv under VecNormalize) give the same returns on
+    the same held-out seeds."""
+    import csv
+    import json
+
+    from agents.evaluate import evaluate
+
+    best = json.loads((residual_run / "best.json").read_text())
+    with (residual_run / "evaluations.csv").open() as f:
+        row = next(r for r in csv.DictReader(f) if int(r["timesteps"]) == best["timesteps"])
+    res = evaluate("ppo", model=str(residual_run), episodes=2, seed=10_000,
+                   env_kwargs=TINY_ENV, num_envs=2)
+    want = [float(x) for x in row["returns"].split()]
+    np.testing.assert_allclose(sorted(res["returns"]), sorted(want), rtol=1e-5)
+
+
+def test_residual_run_resumes_at_its_step_count(tmp_path):
+    run = train(timesteps=64, seed=2, out_dir=tmp_path / "run", **RUN)
+    train(resume=run, timesteps=128)
+    import json
+
+    states = sorted((run / "checkpoints").glob("state_*_steps.json"))
+    assert sorted(json.loads(p.read_text())["num_timesteps"] for p in states) == [64, 128]
+    from stable_baselines3 import PPO
+
+    model = PPO.load(run / "last_model.zip", device="cpu")
+    assert model.num_timesteps == 128
+    assert model.jamgym_residual == {"controller": "pid", "params": {}, "scale": 0.3}
+
+
+@pytest.mark.parametrize("hp, message", [
+    ({"residual": "pdi"}, r"residual='pdi' is not one of 'pid', 'bang-bang'"),
+    ({"residual_scale": 0.0}, r"residual_scale=0.0 is outside the valid range \(0, 1\]"),
+    ({"residual_scale": 1.5}, r"residual_scale=1.5 is outside the valid range \(0, 1\]"),
+    ({"residual_params": {"kp_typo": 1.0}}, r"residual_params=\{'kp_typo': 1.0\} for the 'pid'"),
+    ({"residual_params": [1]}, r"residual_params must be a mapping"),
+])
+def test_bad_residual_hyperparameters_name_the_field(tmp_path, hp, message):
+    with pytest.raises(TrainConfigError, match=message):
+        train(timesteps=64, out_dir=tmp_path / "run", **{**RUN, "hyperparams": {**HP, **hp}})
+
+
+def test_cli_residual_none_trains_a_plain_policy(tmp_path):
+    run = train(timesteps=64, seed=1, out_dir=tmp_path / "plain", residual="none",
+                **{**RUN, "hyperparams": {k: v for k, v in HP.items() if k != "residual"}})
+    policy = load_policy(run)  # a plain policy needs no env
+    assert not isinstance(policy, ResidualPolicy)
+    with pytest.raises(TrainConfigError, match="residual='pdi' is not one of"):
+        train(timesteps=64, out_dir=tmp_path / "bad", residual="pdi", **RUN)
+
+
+def test_cli_residual_option(tmp_path, capsys):
+    from agents.cli import main
+
+    argv = ["train", "ppo", "--timesteps", "64", "--out", str(tmp_path / "x"), "--residual"]
+    assert main(argv + ["pdi"]) == 2
+    assert "residual='pdi' is not one of 'pid'" in capsys.readouterr().err
+    assert main(["train", "ppo", "--resume", str(tmp_path), "--residual", "none"]) == 2
+    assert "residual cannot be given with resume" in capsys.readouterr().err
