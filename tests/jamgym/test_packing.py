@@ -183,6 +183,9 @@ def test_argument_validation_names_field_value_and_range():
         random_packing(Box((0, 0), (10, 10)))
     with pytest.raises(ValueError, match="periodic length"):
         random_packing(Box((0, 0), (1.5, 10), periodic=True), n=2, radii=0.5)
+    with pytest.raises(ValueError, match=r"tangential_ratio=0.0 is outside the valid range "
+                                         r"\(0, 1\]"):
+        frictional_jamming_point(64, tangential_ratio=0.0)
 
 
 # ---------------------------------------------------------------------------- random packing
