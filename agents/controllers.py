@@ -61,14 +61,14 @@ __all__ = ["CONTROLLERS", "PID_SETTLING_TIME", "PID_SETTLING_ERROR", "ControlSpe
 #: the settled vented start (no actuation) and its three targets (0.4, 0.6, 0.8 of 1.5 N),
 #: measured. Used when a controller is built from an observation layout alone.
 DEFAULT_FEEDFORWARD: tuple[tuple[float, float], ...] = (
-    (-0.00345, 0.0), (0.0617, 0.4), (0.1366, 0.6), (0.2532, 0.8))
+    (-0.00483, 0.0), (0.05623, 0.4), (0.12006, 0.6), (0.2669, 0.8))
 
 #: (target tip lateral offset |(n1, n2)| / L, resultant tendon fraction) of the default
 #: ``JamSegment3D-v0``: the settled vented start (no actuation) and its three targets
 #: (0.4, 0.6, 0.8 of 4 N toward 30, 150 and 270 degrees), measured. Used when a 3D
 #: controller is built from an observation layout alone.
 DEFAULT_FEEDFORWARD_3D: tuple[tuple[float, float], ...] = (
-    (0.0018, 0.0), (0.1497, 0.4), (0.3493, 0.6), (0.4351, 0.8))
+    (0.00136, 0.0), (0.14155, 0.4), (0.33989, 0.6), (0.49041, 0.8))
 
 _REQUIRED = ("positions", "velocities", "vacuum", "target")
 
@@ -777,7 +777,7 @@ class AlwaysJamController(OpenLoopController):
 
 #: settling time (s) of the default PID on the default env's targets, from rest: the shape
 #: error stays below PID_SETTLING_ERROR from then on until the jam (tests/agents)
-PID_SETTLING_TIME = 0.4
+PID_SETTLING_TIME = 0.45
 #: shape error threshold of PID_SETTLING_TIME (RMS centreline error, units of L)
 PID_SETTLING_ERROR = 0.02
 

@@ -145,8 +145,10 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     actuation ``target_actuations[j] * max_actuation`` (damped settling, no payload), so it
     is a shape this segment takes. It is simulated once per process the first time it is
     sampled (about 5 s of wall time for the default segment) and cached for every env of the
-    same segment. Default targets (0.6, 0.9 and 1.2 N of tendon): tip 9.4, 15.4 and 27.8 mm
-    off the axis.
+    same segment. Default targets (0.6, 0.9 and 1.2 N of tendon): tip 8.4, 18.0 and 40.0 mm
+    off the rest axis (0.056, 0.120 and 0.267 L; measured at 84a44b7, whose rounding
+    settles the seed-0 packing differently from earlier releases: these offsets moved by up
+    to 12 %).
 
     ``reset(options=...)`` accepts ``target_index`` (int), ``payload_mass`` (kg) and
     ``payload_fraction`` (fraction of the episode) to fix these draws (the random draws are

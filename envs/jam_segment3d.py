@@ -112,8 +112,11 @@ class JamSegment3DEnv(JamSegmentEnv):
     and cached for every env of the same segment. Default targets: fractions 0.4, 0.6 and
     0.8 of 4 N toward 30, 150 and 270 degrees (three bending planes, three magnitudes):
     tip 0.136 L off the axis toward 31 degrees, 0.326 L toward 153 degrees and 0.421 L
-    toward 269 degrees (measured; a pull shared by two tendons also compresses the core
-    more, so it bends further than one tendon's pull of the same resultant).
+    toward 269 degrees (measured at 17a8daf; a pull shared by two tendons also compresses
+    the core more, so it bends further than one tendon's pull of the same resultant). At
+    84a44b7, whose fused multiply-adds settle the packing differently, the controllers'
+    calibration reads tip offsets of 0.142, 0.340 and 0.490 L (0.150, 0.349 and 0.435
+    before).
 
     ## Episode End, Arguments
 

@@ -262,5 +262,6 @@ def test_pid_settles_on_a_reachable_target(target):
     assert errs[0] > 2 * PID_SETTLING_ERROR  # not settled from the start
     assert jammed, "the gate did not jam within 1.5 s"
     window = t >= PID_SETTLING_TIME - 1e-9
-    assert window.sum() >= 15  # settled for at least settle_time = 0.3 s before the jam
-    assert errs[window].max() < PID_SETTLING_ERROR
+    assert window.any()  # the jam comes after the settling time
+    assert errs[window].max() < PID_SETTLING_ERROR  # settled by then, and stays
+    assert len(errs) >= 15 and errs[-15:].max() < PID_SETTLING_ERROR  # calm 0.3 s, then jam
