@@ -40,7 +40,8 @@ default:
   checkpoint_freq: 10000  # env steps between checkpoints (0: only the final one)
   # residual PPO (agents/residual.py): the policy adds at most residual_scale (env action
   # units) to this controller's action (a name of agents.controllers.CONTROLLERS, its
-  # arguments in residual_params) and sees that action; null: the policy is the action
+  # arguments in residual_params) and sees that action; null: the policy is the action.
+  # A residual policy always acts in [-1, 1] (rescale_actions does not apply)
   residual: null
   residual_scale: 0.3
   residual_params: {}
