@@ -27,7 +27,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvStepReturn, VecEnvWrapper
 
-__all__ = ["ResidualVecEnv", "ResidualPolicy", "residual_action", "augment_space"]
+__all__ = ["ResidualVecEnv", "ResidualPolicy", "residual_action", "augment_space",
+           "augment_observation"]
 
 
 def residual_action(base: np.ndarray, residual: np.ndarray, scale: np.ndarray,
@@ -45,11 +46,18 @@ def augment_space(observation_space: spaces.Box, action_space: spaces.Box) -> sp
     return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
-def _scale(scale: Any, n: int) -> np.ndarray:
-    s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (n,)).copy()
+def augment_observation(obs: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """Observation(s) followed by the controller's action(s), float32 (what the policy
+    sees)."""
+    return np.concatenate([obs, base], axis=-1).astype(np.float32)
+
+
+def _limits(space: spaces.Box, scale: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The action bounds of ``space`` and the residual scale per component (checked)."""
+    s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (int(np.prod(space.shape)),))
     if not np.all(np.isfinite(s)) or np.any(s <= 0.0):
         raise ValueError(f"residual_scale={scale!r} must be positive and finite")
-    return s
+    return space.low.astype(np.float64), space.high.astype(np.float64), s.copy()
 
 
 class ResidualVecEnv(VecEnvWrapper):
@@ -70,9 +78,7 @@ class ResidualVecEnv(VecEnvWrapper):
             raise TypeError(f"ResidualVecEnv needs a Box action space, got {env_space}")
         self.controller = controller
         self.env_action_space = env_space
-        self._low = env_space.low.astype(np.float64)
-        self._high = env_space.high.astype(np.float64)
-        self.scale = _scale(scale, int(np.prod(env_space.shape)))
+        self._low, self._high, self.scale = _limits(env_space, scale)
         super().__init__(venv, observation_space=augment_space(venv.observation_space,
                                                                env_space),
                          action_space=spaces.Box(-1.0, 1.0, env_space.shape, dtype=np.float32))
@@ -84,7 +90,7 @@ class ResidualVecEnv(VecEnvWrapper):
         observations."""
         self._base, self._state = self.controller.predict(obs, state=self._state,
                                                           episode_start=starts)
-        return np.concatenate([obs, self._base], axis=1).astype(np.float32)
+        return augment_observation(obs, self._base)
 
     def reset(self) -> np.ndarray:
         obs = np.asarray(self.venv.reset())
@@ -104,8 +110,7 @@ class ResidualVecEnv(VecEnvWrapper):
             final = infos[i].get("terminal_observation")
             if final is not None:  # what the controller would have done next, memory kept
                 base, _ = self.controller.predict(np.asarray(final), state=self._state[i])
-                infos[i]["terminal_observation"] = np.concatenate([final, base]) \
-                    .astype(np.float32)
+                infos[i]["terminal_observation"] = augment_observation(final, base)
         return self._control(obs, np.asarray(dones, dtype=bool)), rewards, dones, infos
 
 
@@ -125,9 +130,7 @@ class ResidualPolicy:
         self.policy = policy
         self.controller = controller
         self.action_space = action_space
-        self._low = action_space.low.astype(np.float64)
-        self._high = action_space.high.astype(np.float64)
-        self.scale = _scale(scale, int(np.prod(action_space.shape)))
+        self._low, self._high, self.scale = _limits(action_space, scale)
         self.model = policy.model
         self.model_path = policy.model_path
         self.config = policy.config
@@ -140,8 +143,8 @@ class ResidualPolicy:
         controller's memory."""
         obs = np.asarray(observation, dtype=np.float32)
         base, state = self.controller.predict(obs, state=state, episode_start=episode_start)
-        x = np.concatenate([obs, base], axis=-1)
-        r, _ = self.policy.predict(x, deterministic=deterministic)
+        r, _ = self.policy.predict(augment_observation(obs, base),
+                                   deterministic=deterministic)
         return residual_action(base, r, self.scale, self._low, self._high), state
 
     def __repr__(self) -> str:
