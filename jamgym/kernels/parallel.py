@@ -201,7 +201,7 @@ def wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, 
                 t[i, 2] += g2
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
+@njit(cache=True, parallel=True)
 def compute_forces_par(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
                        period, wp, wn, wv, whist, wrhist, cp, wcp, dt, rstart, rk, pf, rows):
     """Parallel f = external + contact forces, t = contact torques."""
