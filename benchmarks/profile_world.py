@@ -64,7 +64,18 @@ def _state(w) -> dict:
              wrhist=w._wrhist.reshape(n, 3 * nw).copy(), dt=w.dt, skin=w.skin,
              dim2=w.dim == 2, sort=w._sort, max_cells=max(4 * n, 64), h=0.0,
              half_skin2=0.25 * w.skin**2, vmax2=np.inf)
+    if "wmask" in inspect.signature(_ck().wall_forces.py_func).parameters:
+        d["wmask"] = np.zeros(n, dtype=np.int64)  # the walls each particle may touch
+        _ck().wall_candidates(d["xref"], d["rad"], d["fixed"], d["wp"], d["wn"], d["skin"],
+                              d["wmask"], d["whist"].reshape(n, nw, 3),
+                              d["wrhist"].reshape(n, nw, 3))
     return d
+
+
+def _ck():
+    from jamgym.kernels import contact
+
+    return contact
 
 
 def _tiny(st: dict) -> dict:
@@ -72,7 +83,9 @@ def _tiny(st: dict) -> dict:
     (Numba's argument unboxing), subtracted from the full-size times."""
     t = dict(st)
     for k in ("x", "v", "w", "f", "t", "fext", "xref", "rad", "inv_m", "inv_I", "fixed",
-              "whist", "wrhist"):
+              "whist", "wrhist", "wmask"):
+        if k not in st:
+            continue
         t[k] = st[k][:1].copy()
     t["ids"] = np.zeros(1, dtype=np.int64)
     t["start"] = np.zeros(2, dtype=np.int64)

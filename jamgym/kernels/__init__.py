@@ -4,12 +4,27 @@ Numba's on-disk cache checks only the source file of each cached function, not t
 of the kernels it calls (inlined or not), so a change in ``contact.py`` could leave a stale
 compiled ``run_loop`` from ``integrate.py``. On import we hash all kernel sources and drop
 the cached machine code of this folder when the hash changed.
+
+It also puts OpenMP first among Numba's threading layers (unless ``NUMBA_THREADING_LAYER``
+or ``NUMBA_THREADING_LAYER_PRIORITY`` is set): Numba's default order tries TBB first, and
+with TBB the ``prange`` force loops launched every step ran 10x slower on two threads than
+on one (N = 10,000) and 1000x slower for a few hundred particles, where OpenMP gives
+1.7x (benchmarks/README.md).
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
+
+
+def _prefer_openmp() -> None:
+    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
+        return
+    import numba
+
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 
 def _invalidate_stale_cache() -> None:
@@ -32,4 +47,5 @@ def _invalidate_stale_cache() -> None:
         pass
 
 
+_prefer_openmp()
 _invalidate_stale_cache()

@@ -39,48 +39,61 @@ FASTMATH = {"contract"}  # a set: what Numba accepts (not a frozenset)
 
 
 @njit(cache=True, inline="always")
-def interact(cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz, wrx, wry, wrz,
+def contact_params(cp):
+    """The parameter vector ``cp`` unpacked once per force loop, as the tuple
+    :func:`interact` takes.
+
+    The force loops read it before their first contact: LLVM cannot tell that the force
+    and history stores inside the loop leave ``cp`` unchanged, so it re-loaded every field
+    per contact when :func:`interact` read ``cp`` itself (the pair loop ran 8-19 % slower,
+    benchmarks/README.md).
+    """
+    return (cp[P_MODEL] == MODEL_HERTZ, cp[P_KN], cp[P_KT], cp[P_DAMP_MODE], cp[P_DAMP],
+            cp[P_GAMMA_N], cp[P_GAMMA_T], cp[P_MU], cp[P_MU_R], cp[P_LIMIT] != 0.0)
+
+
+@njit(cache=True, inline="always")
+def interact(pp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz, wrx, wry, wrz,
              h0, h1, h2, g0, g1, g2):
     """One contact's forces and updated history.
 
-    Args: ``cp`` parameter vector; ``n`` unit normal i->j; ``delta`` overlap (m, > 0);
-    ``m_eff`` (kg) and ``r_eff`` (m) the reduced mass and radius; ``vr`` velocity of j's
-    contact point relative to i's (m/s); ``wr = omega_i - omega_j`` (rad/s); ``h``
-    tangential history (m); ``g`` rolling torque on i (N m).
+    Args: ``pp`` the parameters from :func:`contact_params`; ``n`` unit normal i->j;
+    ``delta`` overlap (m, > 0); ``m_eff`` (kg) and ``r_eff`` (m) the reduced mass and
+    radius; ``vr`` velocity of j's contact point relative to i's (m/s); ``wr = omega_i -
+    omega_j`` (rad/s); ``h`` tangential history (m); ``g`` rolling torque on i (N m).
     Returns ``fn`` (N, repulsive > 0, acting on j along +n), the tangential force on j
     ``ft`` (N), the new ``h`` and the new ``g``.
     """
+    hertz, kn, kt, mode, damp, gamma_n, gamma_t, mu, mur, limit = pp
     vn = vrx * nx + vry * ny + vrz * nz  # > 0 separating
     vtx = vrx - vn * nx
     vty = vry - vn * ny
     vtz = vrz - vn * nz
-    if cp[P_MODEL] == MODEL_HERTZ:
+    if hertz:
         sq = math.sqrt(r_eff * delta)
-        sn = 2.0 * cp[P_KN] * sq
-        st = 8.0 * cp[P_KT] * sq
+        sn = 2.0 * kn * sq
+        st = 8.0 * kt * sq
         fel = (2.0 / 3.0) * sn * delta
         cn = 0.0
         ct = 0.0
-        mode = cp[P_DAMP_MODE]
         if mode == DAMP_RESTITUTION:
-            cn = cp[P_DAMP] * math.sqrt(sn * m_eff)
-            ct = cp[P_DAMP] * math.sqrt(st * m_eff)
+            cn = damp * math.sqrt(sn * m_eff)
+            ct = damp * math.sqrt(st * m_eff)
         elif mode == DAMP_RATE:
-            cn = cp[P_GAMMA_N] * m_eff
-        ct += cp[P_GAMMA_T] * m_eff
+            cn = gamma_n * m_eff
+        ct += gamma_t * m_eff
     else:
-        sn = cp[P_KN]
-        st = cp[P_KT]
+        sn = kn
+        st = kt
         fel = sn * delta
         cn = 0.0
-        mode = cp[P_DAMP_MODE]
         if mode == DAMP_RESTITUTION:
-            cn = 2.0 * cp[P_DAMP] * math.sqrt(sn * m_eff)
+            cn = 2.0 * damp * math.sqrt(sn * m_eff)
         elif mode == DAMP_RATE:
-            cn = cp[P_GAMMA_N] * m_eff
-        ct = cp[P_GAMMA_T] * m_eff
+            cn = gamma_n * m_eff
+        ct = gamma_t * m_eff
     fn = fel - cn * vn
-    if cp[P_LIMIT] != 0.0 and fn < 0.0:
+    if limit and fn < 0.0:
         fn = 0.0
     afn = abs(fn)
 
@@ -106,7 +119,7 @@ def interact(cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz, wrx, wry, w
     fty = -st * h1 - ct * vty
     ftz = -st * h2 - ct * vtz
     ft2 = ftx * ftx + fty * fty + ftz * ftz
-    fmax = cp[P_MU] * afn
+    fmax = mu * afn
     if ft2 > fmax * fmax:
         s = fmax / math.sqrt(ft2)
         ftx *= s
@@ -118,7 +131,6 @@ def interact(cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz, wrx, wry, w
             h2 = -(ftz + ct * vtz) / st
 
     # rolling resistance (elastic-plastic spring, Ai et al. 2011): torque g on i
-    mur = cp[P_MU_R]
     if mur > 0.0:
         gn = g0 * nx + g1 * ny + g2 * nz
         g0 -= gn * nx
@@ -162,9 +174,18 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
     pair; pairs not in contact get zero history.
     """
     n = rad.shape[0]
-    rolling = cp[P_MU_R] > 0.0
+    pp = contact_params(cp)
+    rolling = pp[8] > 0.0
     for i in range(n):
+        # row i's own values in locals: loaded once per row, not per pair (as pp above)
         ri = rad[i]
+        imi = inv_m[i]
+        vxi = v[i, 0]
+        vyi = v[i, 1]
+        vzi = v[i, 2]
+        wxi = w[i, 0]
+        wyi = w[i, 1]
+        wzi = w[i, 2]
         fxi = 0.0
         fyi = 0.0
         fzi = 0.0
@@ -178,7 +199,7 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
             rs = ri + rj
             # two fixed (infinite-mass) particles exert no force on each other; skipping them
             # also avoids m_eff = 1 / 0
-            if d2 >= rs * rs or inv_m[i] + inv_m[j] == 0.0:
+            if d2 >= rs * rs or imi + inv_m[j] == 0.0:
                 if hist[k, 0] != 0.0 or hist[k, 1] != 0.0 or hist[k, 2] != 0.0:
                     hist[k, 0] = 0.0
                     hist[k, 1] = 0.0
@@ -198,13 +219,16 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
             ci = ri - 0.5 * delta
             cj = rj - 0.5 * delta
             # velocity of j's contact point minus i's: v_j - v_i - (ci w_i + cj w_j) x n
-            ax = ci * w[i, 0] + cj * w[j, 0]
-            ay = ci * w[i, 1] + cj * w[j, 1]
-            az = ci * w[i, 2] + cj * w[j, 2]
-            vrx = v[j, 0] - v[i, 0] - (ay * nz - az * ny)
-            vry = v[j, 1] - v[i, 1] - (az * nx - ax * nz)
-            vrz = v[j, 2] - v[i, 2] - (ax * ny - ay * nx)
-            m_eff = 1.0 / (inv_m[i] + inv_m[j])
+            wxj = w[j, 0]
+            wyj = w[j, 1]
+            wzj = w[j, 2]
+            ax = ci * wxi + cj * wxj
+            ay = ci * wyi + cj * wyj
+            az = ci * wzi + cj * wzj
+            vrx = v[j, 0] - vxi - (ay * nz - az * ny)
+            vry = v[j, 1] - vyi - (az * nx - ax * nz)
+            vrz = v[j, 2] - vzi - (ax * ny - ay * nx)
+            m_eff = 1.0 / (imi + inv_m[j])
             r_eff = ri * rj / rs
             g0 = 0.0
             g1 = 0.0
@@ -214,8 +238,8 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
                 g1 = rhist[k, 1]
                 g2 = rhist[k, 2]
             fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
-                cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz,
-                w[i, 0] - w[j, 0], w[i, 1] - w[j, 1], w[i, 2] - w[j, 2],
+                pp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz,
+                wxi - wxj, wyi - wyj, wzi - wzj,
                 hist[k, 0], hist[k, 1], hist[k, 2], g0, g1, g2)
             hist[k, 0] = h0
             hist[k, 1] = h1
@@ -270,16 +294,69 @@ def wall_contact(x, v, w, rad, i, wp, wn, wv, k):
     return delta, nx, ny, nz, c, vrx, vry, vrz
 
 
-@njit(cache=True, fastmath=FASTMATH)
-def wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t):
-    """Accumulate particle-wall contact forces and torques (walls are rigid, infinite mass)."""
+@njit(cache=True)
+def wall_candidates(xref, rad, fixed, wp, wn, skin, wmask, whist, wrhist):
+    """Mark, per particle, the walls it may touch before the next neighbour rebuild.
+
+    Bit k of ``wmask[i]`` is set when free particle i, at its reference position ``xref``
+    (where the last rebuild left it), is closer than ``rad + skin`` (m) to wall k at its
+    present position. Until a particle moves half a skin from ``xref`` (which triggers a
+    rebuild) and the wall moves half a skin along its normal (which triggers a new call),
+    their gap closes by less than ``skin``, so every touching pair has its bit set and
+    :func:`wall_forces` may skip the rest. The skipped pairs are not touching now either,
+    so their histories ``whist``/``wrhist`` (n, n_walls, 3) are zeroed here, as the next
+    force evaluation would have done. With more than 63 walls every wall is a candidate.
+    """
     n = rad.shape[0]
     nw = wp.shape[0]
-    rolling = wcp[P_MU_R] > 0.0
+    reach = skin * (1.0 + 1e-9)  # a margin for round-off in the displacement tests
     for i in range(n):
-        if fixed[i]:
+        m = np.int64(0)
+        if nw > 63:
+            m = np.int64(-1)
+        else:
+            for k in range(nw):
+                dist = (xref[i, 0] - wp[k, 0]) * wn[k, 0] \
+                    + (xref[i, 1] - wp[k, 1]) * wn[k, 1] \
+                    + (xref[i, 2] - wp[k, 2]) * wn[k, 2]
+                if dist < rad[i] + reach:
+                    m |= np.int64(1) << np.int64(k)
+                else:
+                    for c in range(3):
+                        whist[i, k, c] = 0.0
+                        wrhist[i, k, c] = 0.0
+        wmask[i] = 0 if fixed[i] else m
+
+
+@njit(cache=True)
+def walls_moved(wp, wn, wpref, half_skin):
+    """Has some wall moved more than ``half_skin`` (m) along its normal from ``wpref``?"""
+    for k in range(wp.shape[0]):
+        d = (wp[k, 0] - wpref[k, 0]) * wn[k, 0] + (wp[k, 1] - wpref[k, 1]) * wn[k, 1] \
+            + (wp[k, 2] - wpref[k, 2]) * wn[k, 2]
+        if abs(d) > half_skin:
+            return True
+    return False
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t, wmask):
+    """Accumulate particle-wall contact forces and torques (walls are rigid, infinite mass).
+
+    Only the pairs marked in ``wmask`` (:func:`wall_candidates`) are evaluated; fixed
+    particles have no bits set.
+    """
+    n = rad.shape[0]
+    nw = wp.shape[0]
+    pp = contact_params(wcp)
+    rolling = pp[8] > 0.0
+    for i in range(n):
+        m = wmask[i]
+        if m == 0:
             continue
         for k in range(nw):
+            if k < 63 and ((m >> k) & 1) == 0:
+                continue
             delta, nx, ny, nz, c, vrx, vry, vrz = wall_contact(x, v, w, rad, i, wp, wn, wv, k)
             if delta <= 0.0:
                 whist[i, k, 0] = 0.0
@@ -299,7 +376,7 @@ def wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, 
                 g1 = wrhist[i, k, 1]
                 g2 = wrhist[i, k, 2]
             fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
-                wcp, dt, nx, ny, nz, delta, m_eff, rad[i], vrx, vry, vrz,
+                pp, dt, nx, ny, nz, delta, m_eff, rad[i], vrx, vry, vrz,
                 w[i, 0], w[i, 1], w[i, 2],
                 whist[i, k, 0], whist[i, k, 1], whist[i, k, 2], g0, g1, g2)
             whist[i, k, 0] = h0
@@ -330,6 +407,7 @@ def pair_report(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, ou
     next step would apply (history advanced by one step, not stored).
     """
     n = rad.shape[0]
+    pp = contact_params(cp)
     m = 0
     for i in range(n):
         for k in range(start[i], start[i + 1]):
@@ -355,7 +433,7 @@ def pair_report(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, ou
             m_eff = 1.0 / (inv_m[i] + inv_m[j])
             r_eff = rad[i] * rad[j] / rs
             fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
-                cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz,
+                pp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz,
                 w[i, 0] - w[j, 0], w[i, 1] - w[j, 1], w[i, 2] - w[j, 2],
                 hist[k, 0], hist[k, 1], hist[k, 2], rhist[k, 0], rhist[k, 1], rhist[k, 2])
             out_ij[m, 0] = i
@@ -377,6 +455,7 @@ def pair_report(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, ou
 def wall_report(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, out_ij, out_f):
     """List particle-wall contacts (same columns as :func:`pair_report`); returns the count."""
     n = rad.shape[0]
+    pp = contact_params(wcp)
     m = 0
     for i in range(n):
         if fixed[i]:
@@ -386,7 +465,7 @@ def wall_report(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, 
             if delta <= 0.0:
                 continue
             fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
-                wcp, dt, nx, ny, nz, delta, 1.0 / inv_m[i], rad[i], vrx, vry, vrz,
+                pp, dt, nx, ny, nz, delta, 1.0 / inv_m[i], rad[i], vrx, vry, vrz,
                 w[i, 0], w[i, 1], w[i, 2], whist[i, k, 0], whist[i, k, 1], whist[i, k, 2],
                 wrhist[i, k, 0], wrhist[i, k, 1], wrhist[i, k, 2])
             out_ij[m, 0] = i

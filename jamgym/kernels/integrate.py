@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from .bonded import bonded_forces, user_to_internal
-from .contact import pair_forces, wall_forces
+from .contact import pair_forces, wall_candidates, wall_forces, walls_moved
 from .neighbor import (
     build_pairs,
     cell_index,
@@ -130,8 +130,9 @@ def rebuild(x, v, w, f, t, fext, xref, rad, inv_m, inv_I, fixed, ids, whist, wrh
 
 @njit(cache=True)
 def compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist, period,
-                   wp, wn, wv, whist, wrhist, cp, wcp, dt):
-    """f = external + contact forces, t = contact torques."""
+                   wp, wn, wv, whist, wrhist, cp, wcp, dt, wmask):
+    """f = external + contact forces, t = contact torques (walls: the ``wmask`` candidates,
+    see :func:`contact.wall_candidates`)."""
     n = x.shape[0]
     for i in range(n):
         f[i, 0] = fext[i, 0]
@@ -143,7 +144,8 @@ def compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhi
     if start[x.shape[0]] > 0:
         pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f, t)
     if wp.shape[0] > 0:
-        wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t)
+        wall_forces(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t,
+                    wmask)
 
 
 @njit(cache=True)
@@ -202,14 +204,14 @@ def drift(x, v, xref, h, half_skin2, dim2):
 
 @njit(cache=True)
 def _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-            period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows):
+            period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows, wmask):
     if parallel:
         compute_forces_par(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
                            period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf,
-                           rows)
+                           rows, wmask)
     else:
         compute_forces(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-                       period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt)
+                       period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, wmask)
 
 
 @njit(cache=True)
@@ -264,6 +266,16 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
         need_rebuild = False
     rstart, rk, pf, rows = _aux(parallel, start, nbr, x.shape[0])
     inv = user_to_internal(ids)
+    # wall candidates (derived data, rebuilt here on every call: never part of the state)
+    nw = wp.shape[0]
+    wmask = np.zeros(x.shape[0], dtype=np.int64)
+    wpref = wp.copy()
+    walls_move = False
+    for k in range(nw):
+        if wv[k, 0] != 0.0 or wv[k, 1] != 0.0 or wv[k, 2] != 0.0:
+            walls_move = True
+    if nw > 0:
+        wall_candidates(xref, rad, fixed, wp, wn, skin, wmask, whist3, wrhist3)
     if integrator == VERLET and not have_forces:
         # evaluate the forces of the current state without advancing the contact history
         # (the first in-loop evaluation advances it)
@@ -272,7 +284,7 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
         wh0 = whist3.copy()
         wr0 = wrhist3.copy()
         _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-                period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows)
+                period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows, wmask)
         hist[:] = h0
         rhist[:] = r0
         whist3[:] = wh0
@@ -287,7 +299,7 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                 bad = bad2
             if bad >= 0:
                 return NONFINITE, step, bad, nreb, need_rebuild, start, nbr, hist, rhist
-            for k in range(wp.shape[0]):
+            for k in range(nw):
                 for c in range(3):
                     wp[k, c] += dt * wv[k, c]
             if far:
@@ -297,8 +309,11 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                 nreb += 1
                 rstart, rk, pf, rows = _aux(parallel, start, nbr, x.shape[0])
                 inv = user_to_internal(ids)
+            if nw > 0 and (far or (walls_move and walls_moved(wp, wn, wpref, 0.5 * skin))):
+                wall_candidates(xref, rad, fixed, wp, wn, skin, wmask, whist3, wrhist3)
+                wpref[:] = wp
             _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-                    period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows)
+                    period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows, wmask)
             if has_bonded:
                 bonded_forces(x, v, f, inv_m, fixed, inv, bonded, bscal)
             bad = _kick(parallel, v, w, f, t, inv_m, inv_I, fixed, g, 0.5 * dt, dim2, vmax2)
@@ -308,7 +323,7 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                 advance_twist(bonded[11], dt, bscal[1])
         else:
             _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-                    period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows)
+                    period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows, wmask)
             if has_bonded:
                 bonded_forces(x, v, f, inv_m, fixed, inv, bonded, bscal)
             bad = _kick(parallel, v, w, f, t, inv_m, inv_I, fixed, g, dt, dim2, vmax2)
@@ -319,7 +334,7 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                 return NONFINITE, step, bad, nreb, need_rebuild, start, nbr, hist, rhist
             if has_rod:
                 advance_twist(bonded[11], dt, bscal[1])
-            for k in range(wp.shape[0]):
+            for k in range(nw):
                 for c in range(3):
                     wp[k, c] += dt * wv[k, c]
             if far:
@@ -332,5 +347,8 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                     rstart, rk, pf, rows = _aux(parallel, start, nbr, x.shape[0])
                     inv = user_to_internal(ids)
                 else:
-                    need_rebuild = True
+                    need_rebuild = True  # the next call rebuilds, then marks the walls
+            if nw > 0 and (far or (walls_move and walls_moved(wp, wn, wpref, 0.5 * skin))):
+                wall_candidates(xref, rad, fixed, wp, wn, skin, wmask, whist3, wrhist3)
+                wpref[:] = wp
     return OK, nsteps, bad, nreb, need_rebuild, start, nbr, hist, rhist

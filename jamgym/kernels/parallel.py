@@ -17,8 +17,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..config import P_MU_R
-from .contact import FASTMATH, interact, pair_geometry, wall_contact
+from .contact import FASTMATH, contact_params, interact, pair_geometry, wall_contact
 
 
 @njit(cache=True)
@@ -49,7 +48,8 @@ def pair_forces_par(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt
     row's sum on i.
     """
     n = rad.shape[0]
-    rolling = cp[P_MU_R] > 0.0
+    pp = contact_params(cp)
+    rolling = pp[8] > 0.0
     for i in prange(n):
         ri = rad[i]
         fxi = 0.0
@@ -97,7 +97,7 @@ def pair_forces_par(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt
                 g1 = rhist[k, 1]
                 g2 = rhist[k, 2]
             fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
-                cp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz,
+                pp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz,
                 w[i, 0] - w[j, 0], w[i, 1] - w[j, 1], w[i, 2] - w[j, 2],
                 hist[k, 0], hist[k, 1], hist[k, 2], g0, g1, g2)
             hist[k, 0] = h0
@@ -156,15 +156,21 @@ def pair_forces_par(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t):
-    """Particle-wall forces, one particle per iteration (no races)."""
+def wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t,
+                    wmask):
+    """Particle-wall forces, one particle per iteration (no races); the candidate pairs
+    of ``wmask`` only, as :func:`contact.wall_forces`."""
     n = rad.shape[0]
     nw = wp.shape[0]
-    rolling = wcp[P_MU_R] > 0.0
+    pp = contact_params(wcp)
+    rolling = pp[8] > 0.0
     for i in prange(n):
-        if fixed[i]:
+        m = wmask[i]
+        if m == 0:
             continue
         for k in range(nw):
+            if k < 63 and ((m >> k) & 1) == 0:
+                continue
             delta, nx, ny, nz, c, vrx, vry, vrz = wall_contact(x, v, w, rad, i, wp, wn, wv, k)
             if delta <= 0.0:
                 for q in range(3):
@@ -180,7 +186,7 @@ def wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, 
                 g1 = wrhist[i, k, 1]
                 g2 = wrhist[i, k, 2]
             fn, ftx, fty, ftz, h0, h1, h2, g0, g1, g2 = interact(
-                wcp, dt, nx, ny, nz, delta, 1.0 / inv_m[i], rad[i], vrx, vry, vrz,
+                pp, dt, nx, ny, nz, delta, 1.0 / inv_m[i], rad[i], vrx, vry, vrz,
                 w[i, 0], w[i, 1], w[i, 2],
                 whist[i, k, 0], whist[i, k, 1], whist[i, k, 2], g0, g1, g2)
             whist[i, k, 0] = h0
@@ -203,7 +209,8 @@ def wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, 
 
 @njit(cache=True, parallel=True)
 def compute_forces_par(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
-                       period, wp, wn, wv, whist, wrhist, cp, wcp, dt, rstart, rk, pf, rows):
+                       period, wp, wn, wv, whist, wrhist, cp, wcp, dt, rstart, rk, pf, rows,
+                       wmask):
     """Parallel f = external + contact forces, t = contact torques."""
     n = x.shape[0]
     for i in prange(n):
@@ -213,7 +220,8 @@ def compute_forces_par(x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist,
     pair_forces_par(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f, t,
                     rstart, rk, pf, rows)
     if wp.shape[0] > 0:
-        wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t)
+        wall_forces_par(x, v, w, rad, inv_m, fixed, wp, wn, wv, whist, wrhist, wcp, dt, f, t,
+                        wmask)
 
 
 @njit(cache=True, parallel=True)

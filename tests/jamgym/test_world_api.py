@@ -351,6 +351,77 @@ def test_set_state_restores_pending_rebuild_and_walls():
         np.testing.assert_array_equal(x, y)
 
 
+
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_wall_from_afar_hits_a_resting_sphere(dim, integrator):
+    # the force loop only evaluates the walls a particle may reach before the next rebuild
+    # (kernels.contact.wall_candidates); a wall that starts 40 skins away must still be
+    # found when it arrives. An infinitely heavy wall at u hits a free sphere elastically:
+    # the sphere leaves at 2u (and at (1 + e) u with restitution e).
+    u = 0.5
+    for e in (1.0, 0.5):
+        w = World(dim=dim, dt=2e-7, gravity=(0.0,) * dim, integrator=integrator,
+                  contact=ContactModel(stiffness=1e5, restitution=e), skin=0.02 * R)
+        w.add_particles([np.zeros(dim)], R)
+        nrm = np.eye(dim)[0]
+        w.add_wall(-(R + 40 * w.skin) * nrm, nrm, velocity=u * nrm)
+        w.run(1.2 * 40 * w.skin / u + 0.002)
+        assert w.velocities[0, 0] == pytest.approx((1.0 + e) * u, rel=1e-2), (dim, e)
+        assert not w.wall_contacts().pairs.size  # it has left the wall
+
+
+def test_more_than_63_walls():
+    # past 63 walls every wall is a candidate of every particle: the last one still works,
+    # and a sphere bounces off it with the requested restitution
+    w = World(dim=3, dt=1e-6, gravity=(0, 0, 0), contact=ContactModel(restitution=0.5))
+    for k in range(64):
+        w.add_wall((0, 0, -1.0 - k), (0, 0, 1))  # far below
+    floor = w.add_wall((0, 0, 0), (0, 0, 1))
+    w.add_particles([[0, 0, 1.001 * R]], R, velocities=[[0, 0, -0.3]])
+    w.run(0.01)
+    assert floor == 64
+    assert w.velocities[0, 2] == pytest.approx(0.5 * 0.3, rel=0.01)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_parallel_kernels_match_serial_bit_for_bit(dim):
+    # the prange force loops sum each particle's forces in the serial order, so one and
+    # two threads give the same trajectory to the last bit (friction, rolling resistance,
+    # a moving wall, rebuilds with sorting)
+    import numba
+
+    def pile(parallel):
+        w = World(dim=dim, dt=5e-6, gravity=(0.0,) * (dim - 1) + (-9.81,), skin=0.1 * R,
+                  contact=ContactModel(stiffness=2e4, restitution=0.5, friction=0.5,
+                                       rolling_friction=0.05), parallel=parallel)
+        rng = np.random.default_rng(3)
+        side = 6
+        grid = np.stack(np.meshgrid(*[np.arange(side)] * dim, indexing="ij"), -1)
+        x = (grid.reshape(-1, dim) + 0.5) * 2.02 * R \
+            + rng.uniform(-0.01, 0.01, (side**dim, dim)) * R
+        w.add_particles(x, R * rng.uniform(0.9, 1.0, len(x)))
+        e = np.eye(dim)
+        w.add_wall(np.zeros(dim), e[-1], velocity=0.02 * e[0])  # a sliding floor
+        w.add_wall(np.zeros(dim), e[0])
+        w.add_wall(side * 2.02 * R * e[0], -e[0])
+        return w
+
+    threads = numba.get_num_threads()
+    a, b = pile(False), pile(True)
+    try:
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        for _ in range(4):
+            a.step(2000)
+            b.step(2000)
+    finally:
+        numba.set_num_threads(threads)
+    assert a.rebuilds > 2 and len(a.contacts().pairs) > len(a.positions) / 2
+    assert len(a.wall_contacts().pairs) > 3
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.velocities, b.velocities)
+    np.testing.assert_array_equal(a.angular_velocities, b.angular_velocities)
+
 # ----------------------------------------------------------------------------- integrators
 @pytest.mark.parametrize("dim", [2, 3])
 def test_free_flight_matches_each_integrator(dim):
