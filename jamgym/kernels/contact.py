@@ -176,9 +176,16 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
     n = rad.shape[0]
     pp = contact_params(cp)
     rolling = pp[8] > 0.0
+    need_r = pp[0] or rolling  # the reduced radius enters Hertz and rolling only
+    px = period[0]
+    py = period[1]
+    pz = period[2]
     for i in range(n):
         # row i's own values in locals: loaded once per row, not per pair (as pp above)
         ri = rad[i]
+        xi = x[i, 0]
+        yi = x[i, 1]
+        zi = x[i, 2]
         imi = inv_m[i]
         vxi = v[i, 0]
         vyi = v[i, 1]
@@ -194,7 +201,16 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
         tzi = 0.0
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
-            dx, dy, dz, d2 = pair_geometry(x, i, j, period)
+            dx = x[j, 0] - xi  # minimum image, as pair_geometry
+            dy = x[j, 1] - yi
+            dz = x[j, 2] - zi
+            if px > 0.0:
+                dx -= px * np.rint(dx / px)
+            if py > 0.0:
+                dy -= py * np.rint(dy / py)
+            if pz > 0.0:
+                dz -= pz * np.rint(dz / pz)
+            d2 = dx * dx + dy * dy + dz * dz
             rj = rad[j]
             rs = ri + rj
             # two fixed (infinite-mass) particles exert no force on each other; skipping them
@@ -229,7 +245,7 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
             vry = v[j, 1] - vyi - (az * nx - ax * nz)
             vrz = v[j, 2] - vzi - (ax * ny - ay * nx)
             m_eff = 1.0 / (imi + inv_m[j])
-            r_eff = ri * rj / rs
+            r_eff = ri * rj / rs if need_r else 0.0
             g0 = 0.0
             g1 = 0.0
             g2 = 0.0
