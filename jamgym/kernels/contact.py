@@ -152,17 +152,23 @@ def interact(pp, dt, nx, ny, nz, delta, m_eff, r_eff, vrx, vry, vrz, wrx, wry, w
 
 
 @njit(cache=True, inline="always")
+def min_image(dx, dy, dz, px, py, pz):
+    """The separation (m) wrapped to its minimum image along each axis with a period
+    (``p > 0``, m)."""
+    if px > 0.0:
+        dx -= px * np.rint(dx / px)
+    if py > 0.0:
+        dy -= py * np.rint(dy / py)
+    if pz > 0.0:
+        dz -= pz * np.rint(dz / pz)
+    return dx, dy, dz
+
+
+@njit(cache=True, inline="always")
 def pair_geometry(x, i, j, period):
     """Minimum-image separation x_j - x_i and its squared length."""
-    dx = x[j, 0] - x[i, 0]
-    dy = x[j, 1] - x[i, 1]
-    dz = x[j, 2] - x[i, 2]
-    if period[0] > 0.0:
-        dx -= period[0] * np.rint(dx / period[0])
-    if period[1] > 0.0:
-        dy -= period[1] * np.rint(dy / period[1])
-    if period[2] > 0.0:
-        dz -= period[2] * np.rint(dz / period[2])
+    dx, dy, dz = min_image(x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2],
+                           period[0], period[1], period[2])
     return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
@@ -201,15 +207,7 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
         tzi = 0.0
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
-            dx = x[j, 0] - xi  # minimum image, as pair_geometry
-            dy = x[j, 1] - yi
-            dz = x[j, 2] - zi
-            if px > 0.0:
-                dx -= px * np.rint(dx / px)
-            if py > 0.0:
-                dy -= py * np.rint(dy / py)
-            if pz > 0.0:
-                dz -= pz * np.rint(dz / pz)
+            dx, dy, dz = min_image(x[j, 0] - xi, x[j, 1] - yi, x[j, 2] - zi, px, py, pz)
             d2 = dx * dx + dy * dy + dz * dz
             rj = rad[j]
             rs = ri + rj

@@ -206,7 +206,13 @@ def drift(x, v, xref, h, half_skin2, dim2):
 def kick_drift(x, v, w, f, t, xref, inv_m, inv_I, fixed, g, h, half_skin2, dim2, vmax2):
     """:func:`kick` then :func:`drift` (the semi-implicit Euler update) in one pass over
     the particles, with the same arithmetic: returns (moved beyond half skin?, the index
-    :func:`kick` would return, the index :func:`drift` would return)."""
+    :func:`kick` would return, the index :func:`drift` would return).
+
+    The two updates are written out here again on purpose: sharing them with :func:`kick`
+    and :func:`drift` through ``inline="always"`` per-particle helpers that update the
+    arrays in place measured 13x slower (72 against 955 us for 10,000 particles, Numba
+    0.68).
+    """
     n = v.shape[0]
     bad = -1
     far = False

@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .contact import pair_geometry
+
 
 @njit(cache=True)
 def grid_shape(x, rmax, skin, period, box_lo, dim2, max_cells):
@@ -192,17 +194,9 @@ def build_pairs(x, rad, skin, period, counts, cell, cstart, members, excl_start,
                         j = members[p]
                         if j <= i:
                             continue
-                        dx = x[j, 0] - x[i, 0]
-                        dy = x[j, 1] - x[i, 1]
-                        dz = x[j, 2] - x[i, 2]
-                        if period[0] > 0.0:
-                            dx -= period[0] * np.rint(dx / period[0])
-                        if period[1] > 0.0:
-                            dy -= period[1] * np.rint(dy / period[1])
-                        if period[2] > 0.0:
-                            dz -= period[2] * np.rint(dz / period[2])
+                        d2 = pair_geometry(x, i, j, period)[3]
                         cut = ri + rad[j] + skin
-                        if dx * dx + dy * dy + dz * dz >= cut * cut:
+                        if d2 >= cut * cut:
                             continue
                         if e1 > e0:
                             skip = False

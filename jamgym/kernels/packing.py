@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .contact import pair_geometry
+from .contact import min_image, pair_geometry
 from .neighbor import _axis_cells, wrap_periodic
 
 # Region wall codes understood by wall_forces.
@@ -137,15 +137,7 @@ def pair_forces(x, rad, period, start, nbr, f):
         fz = 0.0
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
-            dx = x[j, 0] - xi0
-            dy = x[j, 1] - xi1
-            dz = x[j, 2] - xi2
-            if px > 0.0:
-                dx -= px * np.rint(dx / px)
-            if py > 0.0:
-                dy -= py * np.rint(dy / py)
-            if pz > 0.0:
-                dz -= pz * np.rint(dz / pz)
+            dx, dy, dz = min_image(x[j, 0] - xi0, x[j, 1] - xi1, x[j, 2] - xi2, px, py, pz)
             s = ri + rad[j]
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= s * s:
