@@ -203,55 +203,6 @@ def drift(x, v, xref, h, half_skin2, dim2):
 
 
 @njit(cache=True)
-def kick_drift(x, v, w, f, t, xref, inv_m, inv_I, fixed, g, h, half_skin2, dim2, vmax2):
-    """:func:`kick` then :func:`drift` (the semi-implicit Euler update) in one pass over
-    the particles, with the same arithmetic: returns (moved beyond half skin?, the index
-    :func:`kick` would return, the index :func:`drift` would return).
-
-    The two updates are written out here again on purpose: sharing them with :func:`kick`
-    and :func:`drift` through ``inline="always"`` per-particle helpers that update the
-    arrays in place measured 13x slower (72 against 955 us for 10,000 particles, Numba
-    0.68).
-    """
-    n = v.shape[0]
-    bad = -1
-    far = False
-    bad2 = -1
-    for i in range(n):
-        if not fixed[i]:
-            im = inv_m[i]
-            ii = inv_I[i]
-            v[i, 0] += h * (f[i, 0] * im + g[0])
-            v[i, 1] += h * (f[i, 1] * im + g[1])
-            if dim2:
-                w[i, 2] += h * t[i, 2] * ii
-                s = v[i, 0] + v[i, 1] + w[i, 2]
-            else:
-                v[i, 2] += h * (f[i, 2] * im + g[2])
-                w[i, 0] += h * t[i, 0] * ii
-                w[i, 1] += h * t[i, 1] * ii
-                w[i, 2] += h * t[i, 2] * ii
-                s = v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2]
-            vv = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
-            if bad < 0 and not (abs(s) < 1e300 and vv <= vmax2):
-                bad = i
-        x[i, 0] += h * v[i, 0]
-        x[i, 1] += h * v[i, 1]
-        dx = x[i, 0] - xref[i, 0]
-        dy = x[i, 1] - xref[i, 1]
-        d2 = dx * dx + dy * dy
-        if not dim2:
-            x[i, 2] += h * v[i, 2]
-            dz = x[i, 2] - xref[i, 2]
-            d2 += dz * dz
-        if not (d2 <= half_skin2):
-            far = True
-            if not (d2 < 1e300) and bad2 < 0:
-                bad2 = i
-    return far, bad, bad2
-
-
-@njit(cache=True)
 def _forces(parallel, x, v, w, f, t, fext, rad, inv_m, fixed, start, nbr, hist, rhist,
             period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows, wmask):
     if parallel:
@@ -375,12 +326,8 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                     period, wp, wn, wv, whist3, wrhist3, cp, wcp, dt, rstart, rk, pf, rows, wmask)
             if has_bonded:
                 bonded_forces(x, v, f, inv_m, fixed, inv, bonded, bscal)
-            if parallel:
-                bad = kick_par(v, w, f, t, inv_m, inv_I, fixed, g, dt, dim2, vmax2)
-                far, bad2 = drift_par(x, v, xref, dt, half_skin2, dim2)
-            else:
-                far, bad, bad2 = kick_drift(x, v, w, f, t, xref, inv_m, inv_I, fixed, g, dt,
-                                            half_skin2, dim2, vmax2)
+            bad = _kick(parallel, v, w, f, t, inv_m, inv_I, fixed, g, dt, dim2, vmax2)
+            far, bad2 = _drift(parallel, x, v, xref, dt, half_skin2, dim2)
             if bad2 >= 0 and bad < 0:
                 bad = bad2
             if bad >= 0:
