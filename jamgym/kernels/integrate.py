@@ -337,6 +337,7 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
             for k in range(nw):
                 for c in range(3):
                     wp[k, c] += dt * wv[k, c]
+            rebuilt = False
             if far:
                 if step + 1 < nsteps:
                     start, nbr, hist, rhist = rebuild(
@@ -346,9 +347,13 @@ def run_loop(nsteps, integrator, dim2, dt, g, x, v, w, f, t, fext, xref, rad, in
                     nreb += 1
                     rstart, rk, pf, rows = _aux(parallel, start, nbr, x.shape[0])
                     inv = user_to_internal(ids)
+                    rebuilt = True
                 else:
-                    need_rebuild = True  # the next call rebuilds, then marks the walls
-            if nw > 0 and (far or (walls_move and walls_moved(wp, wn, wpref, 0.5 * skin))):
+                    # the next call rebuilds, then marks the walls: a marking from xref
+                    # now, with particles already past half a skin, could be wrong
+                    need_rebuild = True
+            if nw > 0 and (rebuilt or (not far and walls_move
+                                       and walls_moved(wp, wn, wpref, 0.5 * skin))):
                 wall_candidates(xref, rad, fixed, wp, wn, skin, wmask, whist3, wrhist3)
                 wpref[:] = wp
     return OK, nsteps, bad, nreb, need_rebuild, start, nbr, hist, rhist
