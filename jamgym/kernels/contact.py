@@ -290,16 +290,20 @@ def pair_forces(x, v, w, rad, inv_m, start, nbr, hist, rhist, period, cp, dt, f,
 
 
 @njit(cache=True, inline="always")
+def wall_distance(x, i, wp, wn, k):
+    """Signed distance (m) of the centre x[i] from wall k, positive on its domain side."""
+    return (x[i, 0] - wp[k, 0]) * wn[k, 0] + (x[i, 1] - wp[k, 1]) * wn[k, 1] \
+        + (x[i, 2] - wp[k, 2]) * wn[k, 2]
+
+
+@njit(cache=True, inline="always")
 def wall_contact(x, v, w, rad, i, wp, wn, wv, k):
     """Geometry of particle i against wall k: (delta, n (particle->wall), c, vr)."""
-    nwx = wn[k, 0]
-    nwy = wn[k, 1]
-    nwz = wn[k, 2]
-    dist = (x[i, 0] - wp[k, 0]) * nwx + (x[i, 1] - wp[k, 1]) * nwy + (x[i, 2] - wp[k, 2]) * nwz
+    dist = wall_distance(x, i, wp, wn, k)
     delta = rad[i] - dist
-    nx = -nwx
-    ny = -nwy
-    nz = -nwz
+    nx = -wn[k, 0]
+    ny = -wn[k, 1]
+    nz = -wn[k, 2]
     c = dist
     # wall point velocity minus particle contact point velocity (v_i + w_i x c n)
     vrx = wv[k, 0] - v[i, 0] - c * (w[i, 1] * nz - w[i, 2] * ny)
@@ -330,10 +334,7 @@ def wall_candidates(xref, rad, fixed, wp, wn, skin, wmask, whist, wrhist):
             m = np.int64(-1)
         else:
             for k in range(nw):
-                dist = (xref[i, 0] - wp[k, 0]) * wn[k, 0] \
-                    + (xref[i, 1] - wp[k, 1]) * wn[k, 1] \
-                    + (xref[i, 2] - wp[k, 2]) * wn[k, 2]
-                if dist < rad[i] + reach:
+                if wall_distance(xref, i, wp, wn, k) < rad[i] + reach:
                     m |= np.int64(1) << np.int64(k)
                 else:
                     for c in range(3):
