@@ -51,7 +51,7 @@ default:
 # an hour on a 2-core laptop. An episode is 100
 # control steps; per-step rewards are about -0.01 to -0.3 (returns -1 to -30), with a rare
 # large penalty (~-400) when the simulation diverges.
-JamSegment-v0:
+JamSegment-v0: &planar
   # ~500 episodes; the first rollout boundary at or after it is 50176 steps
   n_timesteps: 50000
   # the native vector env steps all segments in one call, in parallel over the cores:
@@ -100,6 +100,15 @@ JamSegment-v0:
   # tendon +- 0.45 N; with log_std_init -1 the exploration noise is 0.11 of the range
   residual: pid
   residual_scale: 0.3
+
+# JamSegment-v1 (lateral tip load, dearer tendon, conditioned sleeve): the same segment,
+# spaces and episode, so the same budget and hyperparameters as JamSegment-v0, but the
+# residual's base is bang-bang, the best baseline there (it jams early and drops the
+# tendon, which v1 rewards; the gated PID jams late). Measured on 10 seeds before training:
+# bang-bang -5.77, pid -8.75, pid without jamming -9.66, never-jam -11.35.
+JamSegment-v1:
+  <<: *planar
+  residual: bang-bang
 
 # Budget: the 3D segment is dearer per control step than the planar one: its default
 # control step is 0.1 s of physics (0.02 s x time_scale 5, see envs/jam_segment3d.py),

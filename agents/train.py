@@ -71,7 +71,7 @@ __all__ = ["train", "load_policy", "resolve_hyperparams", "PolicyPredictor", "Tr
 #: the default env id
 ENV_ID = "JamSegment-v0"
 #: the env ids that train (each with its section in agents/ppo.yaml; = envs.vector.ENV_IDS)
-ENV_IDS = ("JamSegment-v0", "JamSegment3D-v0")
+ENV_IDS = ("JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0")
 #: evaluation episode ``i`` is reset with seed ``EVAL_SEED_BASE + i``
 EVAL_SEED_BASE = 10_000
 #: resumed runs reseed their envs above this (disjoint from training and evaluation seeds)

@@ -15,7 +15,7 @@ from gymnasium import spaces
 from jamgym import Segment, SegmentConfig, SimulationError
 from jamgym._checks import check_choice, check_int, check_real
 
-__all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH"]
+__all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH", "V1_KWARGS"]
 
 DEFAULT_EPISODE_LENGTH = 100
 """Control steps per episode; the registered ``max_episode_steps`` equals it."""
@@ -30,6 +30,13 @@ POSITION_BOUND = 2.0
 VELOCITY_BOUND = 10.0
 #: per-step shape error and payload deflection are capped here (units of L) in the reward
 ERROR_CAP = 2.0
+
+#: the arguments that make ``JamSegment-v1`` of this class (registered in ``jamgym``)
+V1_KWARGS = {"lateral_load_range": (0.05, 0.15), "actuation_weight": 0.2,
+             "conditioning_cycles": 1}
+
+#: s (times ``time_scale``) at full vacuum in each conditioning cycle of the start state
+CONDITIONING_JAM_TIME = 0.2
 
 #: the weighted reward terms in ``info``; the reward is their sum
 _WEIGHTED = ("reward_shape", "reward_payload", "reward_actuation", "reward_vacuum",
@@ -69,6 +76,19 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     sampled mass at the tip at a sampled time: the agent must bend the segment to the target
     and keep it there, cheaply, when the payload comes. Jamming locks the shape, so that the
     tendon can be released.
+
+    ``JamSegment-v1`` (the same class with :data:`V1_KWARGS`) is the task in which jamming
+    pays. In v0 the payload hangs along the axis of the hanging segment and the tendon is
+    cheap, so a PID that never jams beats every jamming controller (see the README). v1
+    changes three things:
+
+    - with the payload comes a lateral tip load of 0.05-0.15 N, toward or away from the
+      tendon side. A vented segment, ~9 N/m, gives way by 0.04-0.11 L; a jammed one,
+      ~1000 N/m, by a fraction of a millimetre;
+    - holding the tendon costs four times more (``actuation_weight`` 0.2);
+    - the start state has been through one vacuum cycle, so the sleeve is compacted. The
+      first jam of a fresh sleeve shortens the segment by 7.5 % of L, after one cycle by
+      3.9 % (tested).
 
     ## Action Space
 
@@ -154,6 +174,14 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     ``payload_fraction`` (fraction of the episode) to fix these draws (the random draws are
     still made, so the generator advances the same way).
 
+    Lateral load (``lateral_load_range`` with an upper bound above 0): ``reset`` then also
+    draws a magnitude, uniform in the range (N), and a direction ``lateral_angle``: 0 or pi,
+    equally likely (3D: uniform in [0, 2 pi) from n1 toward n2). These two draws come after
+    the others, and only then, so that v0's draws are unchanged. From the payload's step on,
+    the tip carries the force ``lateral_load * cos(lateral_angle) * normal`` (3D:
+    ``cos n1 + sin n2``), on top of a ``"tip_force"`` actuation. The options
+    ``lateral_load`` (N) and ``lateral_angle`` (rad) fix them; ``info`` reports both.
+
     ## Episode End
 
     - Termination: the simulation diverges (:class:`jamgym.SimulationError`) or yields a
@@ -185,6 +213,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``settle_time``        | 0.4              | s of damped settling for the start state    |
     | ``segment_seed``       | 0                | seed of the bead packing                    |
     | ``observe_payload``    | False            | append the hung payload to the observation  |
+    | ``lateral_load_range`` | (0, 0)           | N, magnitude of the lateral tip load        |
+    | ``conditioning_cycles``| 0                | vacuum cycles of the start state (0-10)     |
     | ``render_mode``        | None             | ``None`` or ``"rgb_array"``                 |
 
     Defaults: the tendon maximum, 1.5 N, stays below the tension that folds the hanging
@@ -201,9 +231,11 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    | Version | Change          |
-    |---------|-----------------|
-    | v0      | Initial version |
+    | Version | Change                                                              |
+    |---------|---------------------------------------------------------------------|
+    | v0      | Initial version                                                     |
+    | v1      | lateral tip load with the payload, ``actuation_weight`` 0.2, one     |
+    |         | conditioning vacuum cycle (:data:`V1_KWARGS`); same spaces            |
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -230,6 +262,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         settle_time: float = 0.4,
         segment_seed: int = 0,
         observe_payload: bool = False,
+        lateral_load_range: tuple[float, float] = (0.0, 0.0),
+        conditioning_cycles: int = 0,
         render_mode: str | None = None,
     ) -> None:
         cfg = SegmentConfig(dim=self._DIM) if config is None else config
@@ -271,6 +305,10 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         if not isinstance(observe_payload, (bool, np.bool_)):
             raise TypeError(f"observe_payload must be a bool, got {observe_payload!r}")
         self.observe_payload = bool(observe_payload)
+        self.lateral_load_range = _check_range("lateral_load_range", lateral_load_range,
+                                               0.0, None)
+        self.conditioning_cycles = check_int("conditioning_cycles", conditioning_cycles, 0,
+                                             10)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is not one of None, "
                              + ", ".join(map(repr, self.metadata["render_modes"])))
@@ -283,7 +321,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             actuation=actuation, max_actuation=max_actuation,
             vacuum_time_constant=vacuum_time_constant, target_actuations=target_actuations,
             settle_time=settle_time, segment_seed=segment_seed,
-            observe_payload=observe_payload, render_mode=render_mode)
+            observe_payload=observe_payload, lateral_load_range=lateral_load_range,
+            conditioning_cycles=conditioning_cycles, render_mode=render_mode)
 
         # the segment, built once; its settled state is the start of every episode
         self.segment = seg = Segment(cfg, seed=self.segment_seed)
@@ -298,7 +337,11 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._chunk_steps = np.diff(np.linspace(0, self._n_sub, self._n_chunks + 1)
                                     .round().astype(np.int64))
         self._chunk_steps = self._chunk_steps[self._chunk_steps > 0]
-        self._segment_key = (cfg, self.segment_seed, self.settle_time)
+        self._segment_key = (cfg, self.segment_seed, self.settle_time,
+                             self.conditioning_cycles)
+        self._side_force = np.zeros(cfg.dim)  # lateral tip load of this episode, N (world)
+        self._lateral_load = 0.0
+        self._lateral_angle = 0.0
         self._settle_damping = SETTLE_DAMPING / self.time_scale
         self._velocity_time = VELOCITY_TIME * self.time_scale
         self._start_state = self._settled_state()
@@ -363,6 +406,15 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     def _make_frame(self) -> np.ndarray:
         return np.stack([self._axis, self._nrm], axis=1)
 
+    def _draw_lateral_angle(self, rng: np.random.Generator) -> float:
+        """Direction of the lateral load, rad: 0 (``+normal``, the tendon's side) or pi."""
+        return float(math.pi * rng.integers(2))
+
+    def _lateral_direction(self, angle: float) -> np.ndarray:
+        """Unit lateral vector (world frame) at ``angle`` from the first lateral axis of
+        the rest frame (2D: ``cos(angle) normal``)."""
+        return math.cos(angle) * self._frame[:, 1]
+
     def _target_key(self, j: int) -> tuple:
         return (self._segment_key, self.actuation, self.max_actuation,
                 self.target_actuations[j])
@@ -382,13 +434,20 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ cached states
     def _settled_state(self) -> dict:
-        """The vented, unloaded segment after ``settle_time`` of damped motion (cached)."""
+        """The vented, unloaded segment after ``settle_time`` of damped motion and
+        ``conditioning_cycles`` vacuum cycles (each: full vacuum for
+        ``CONDITIONING_JAM_TIME``, then vented for ``settle_time``), cached."""
         state = _START_CACHE.get(self._segment_key)
         if state is None:
             seg = self.segment
             rate = seg.world.damping_rate
             seg.world.damping_rate = self._settle_damping
             seg.run(self.settle_time)
+            for _ in range(self.conditioning_cycles):  # jam fully, vent, settle again
+                seg.set_vacuum(1.0)
+                seg.run(CONDITIONING_JAM_TIME * self.time_scale)
+                seg.set_vacuum(0.0)
+                seg.run(self.settle_time)
             seg.world.damping_rate = rate
             n = seg.world.n
             seg.world.set_velocities(np.arange(n), np.zeros((n, seg.dim)))
@@ -436,7 +495,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.actuation == "tendon":
             self.segment.set_tendon_tension(load)
         else:
-            self.segment.set_tip_force(load * self._nrm)
+            self.segment.set_tip_force(load * self._nrm + self._side_force)
 
     def _local(self, x: np.ndarray) -> np.ndarray:
         """World-frame points relative to the base -> (along axis, along normal) / L."""
@@ -482,6 +541,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     def _info(self) -> dict[str, Any]:
         return {"target_index": self._target_index, "payload_mass": self._payload_mass,
                 "payload_step": self._payload_step, "payload_hung": self._hung,
+                "lateral_load": self._lateral_load, "lateral_angle": self._lateral_angle,
                 "vacuum": self._vacuum, "time": self._step_count * self._period,
                 "tip_deflection": self.segment.tip_deflection(), "unstable": False}
 
@@ -490,10 +550,12 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         opts = dict(options or {})
-        unknown = set(opts) - {"target_index", "payload_mass", "payload_fraction"}
+        valid = ("target_index", "payload_mass", "payload_fraction", "lateral_load",
+                 "lateral_angle")
+        unknown = set(opts) - set(valid)
         if unknown:
             raise ValueError(f"reset options {sorted(unknown)} are not supported (valid: "
-                             "'target_index', 'payload_mass', 'payload_fraction')")
+                             + ", ".join(map(repr, valid)) + ")")
         rng = self.np_random
         j = int(rng.integers(len(self.target_actuations)))
         mass = float(rng.uniform(*self.payload_range))
@@ -506,6 +568,16 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         if "payload_fraction" in opts:
             frac = check_real("options['payload_fraction']", opts["payload_fraction"],
                               0.0, 1.0)
+        load, angle = 0.0, 0.0
+        if self.lateral_load_range[1] > 0.0:  # drawn only when enabled (v0 draws 3 values)
+            load = float(rng.uniform(*self.lateral_load_range))
+            angle = self._draw_lateral_angle(rng)
+        if "lateral_load" in opts:
+            load = check_real("options['lateral_load']", opts["lateral_load"], 0.0, None)
+        if "lateral_angle" in opts:
+            angle = check_real("options['lateral_angle']", opts["lateral_angle"])
+        self._lateral_load, self._lateral_angle = load, angle
+        self._side_force = np.zeros(self.config.dim)
         self._target_index = j
         self._target = self._target_shape(j)
         self._payload_mass = mass
@@ -563,6 +635,11 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             self._tip_at_hang = seg.tip_position().copy()
             seg.set_payload(self._payload_mass)
             self._hung = True
+            if self._lateral_load > 0.0:
+                self._side_force = self._lateral_load * self._lateral_direction(
+                    self._lateral_angle)
+                if self.actuation == "tendon":
+                    seg.set_tip_force(self._side_force)
         load, a = self._actuation(act)
         self._apply_actuation(load)
         return float(act[0]), a

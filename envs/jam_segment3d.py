@@ -173,6 +173,8 @@ class JamSegment3DEnv(JamSegmentEnv):
         settle_time: float | None = None,
         segment_seed: int = 0,
         observe_payload: bool = False,
+        lateral_load_range: tuple[float, float] = (0.0, 0.0),
+        conditioning_cycles: int = 0,
         render_mode: str | None = None,
     ) -> None:
         kwargs = dict(
@@ -183,7 +185,8 @@ class JamSegment3DEnv(JamSegmentEnv):
             max_actuation=max_actuation, vacuum_time_constant=vacuum_time_constant,
             target_actuations=target_actuations, target_directions=target_directions,
             settle_time=settle_time, segment_seed=segment_seed,
-            observe_payload=observe_payload, render_mode=render_mode)
+            observe_payload=observe_payload, lateral_load_range=lateral_load_range,
+            conditioning_cycles=conditioning_cycles, render_mode=render_mode)
         cfg = SegmentConfig(dim=3) if config is None else config
         if isinstance(cfg, SegmentConfig) and cfg.dim == 3:
             ts = math.sqrt(cfg.mass_scaling)
@@ -214,6 +217,7 @@ class JamSegment3DEnv(JamSegmentEnv):
             target_actuations=target_actuations,
             settle_time=_SETTLE_TIME * ts if settle_time is None else settle_time,
             segment_seed=segment_seed, observe_payload=observe_payload,
+            lateral_load_range=lateral_load_range, conditioning_cycles=conditioning_cycles,
             render_mode=render_mode)
         self._kwargs = kwargs  # pickling rebuilds from this class's own arguments
 
@@ -235,6 +239,13 @@ class JamSegment3DEnv(JamSegmentEnv):
 
     def _make_frame(self) -> np.ndarray:
         return self.segment.frame.T  # columns: axis, n1, n2
+
+    def _draw_lateral_angle(self, rng: np.random.Generator) -> float:
+        """Direction of the lateral load: uniform in [0, 2 pi) from n1 toward n2."""
+        return float(rng.uniform(0.0, 2.0 * math.pi))
+
+    def _lateral_direction(self, angle: float) -> np.ndarray:
+        return math.cos(angle) * self._frame[:, 1] + math.sin(angle) * self._frame[:, 2]
 
     def target_tensions(self, j: int) -> np.ndarray:
         """Tendon tensions (N) that make target ``j`` (see the class docstring)."""

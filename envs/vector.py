@@ -259,7 +259,7 @@ class JamSegment3DVectorEnv(JamSegmentVectorEnv):
 
 
 #: the env ids with a native vector env
-ENV_IDS = ("JamSegment-v0", "JamSegment3D-v0")
+ENV_IDS = ("JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0")
 
 
 def make_vector_env(num_envs: int, *, autoreset_mode: str | AutoresetMode =

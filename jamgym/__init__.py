@@ -28,6 +28,15 @@ if _gymnasium is not None and "JamSegment-v0" not in _gymnasium.registry:
         max_episode_steps=100,  # = envs.jam_segment.DEFAULT_EPISODE_LENGTH
         vector_entry_point="envs.vector:JamSegmentVectorEnv",
     )
+if _gymnasium is not None and "JamSegment-v1" not in _gymnasium.registry:
+    _gymnasium.register(
+        id="JamSegment-v1",
+        entry_point="envs.jam_segment:JamSegmentEnv",
+        max_episode_steps=100,
+        vector_entry_point="envs.vector:JamSegmentVectorEnv",
+        kwargs={"lateral_load_range": (0.05, 0.15), "actuation_weight": 0.2,
+                "conditioning_cycles": 1},  # = envs.jam_segment.V1_KWARGS
+    )
 if _gymnasium is not None and "JamSegment3D-v0" not in _gymnasium.registry:
     _gymnasium.register(
         id="JamSegment3D-v0",

@@ -49,6 +49,15 @@ def test_registration_matches_the_defaults():
     assert spec.vector_entry_point == "envs.vector:JamSegmentVectorEnv"
 
 
+def test_v1_is_v0_with_the_documented_arguments():
+    from envs.jam_segment import V1_KWARGS
+
+    v0, v1 = gym.spec("JamSegment-v0"), gym.spec("JamSegment-v1")
+    assert v1.kwargs == V1_KWARGS and not v0.kwargs
+    assert (v1.entry_point, v1.vector_entry_point, v1.max_episode_steps) == \
+        (v0.entry_point, v0.vector_entry_point, v0.max_episode_steps)
+
+
 def test_jamgym_imports_without_gymnasium():
     code = ("import sys; sys.modules['gymnasium'] = None; import jamgym; "
             "assert 'gymnasium' not in [m for m in sys.modules if sys.modules[m] is not None]")
@@ -324,3 +333,69 @@ def test_bend_jam_relax_beats_never_jam_and_jam_first_without_gravity(record_pro
         assert not unstable
         assert jam > base and jam > first
         assert max(tips[-10:]) - min(tips[-10:]) < 1e-3  # locked: < 1 mm of drift
+
+
+# ------------------------------------------------------------------ lateral load, conditioning
+def test_lateral_load_is_applied_with_the_payload_and_pushes_the_tip():
+    """The lateral tip load is off until the payload is hung, then ``lateral_load`` N along
+    ``cos(lateral_angle) normal``; the vented tip moves with it (toward -normal for pi)."""
+    e = JamSegmentEnv(lateral_load_range=(0.1, 0.1), payload_range=(0.0, 0.0),
+                      payload_time_range=(0.25, 0.25), **KW)
+    moved = {}
+    for angle in (0.0, math.pi):
+        _, info = e.reset(seed=0, options={"lateral_angle": angle})
+        assert info["lateral_load"] == 0.1 and info["lateral_angle"] == angle
+        a = np.array([0.0, 0.0], np.float32)
+        for _ in range(3):  # steps 0-2: before the hang (step 3)
+            e.step(a)
+            assert not e.segment._tip_force.any()
+        n0 = float(e.segment.core_positions()[-1] @ e.segment.normal)
+        for _ in range(3):
+            e.step(a)
+        np.testing.assert_allclose(e.segment._tip_force,
+                                   0.1 * math.cos(angle) * e.segment.normal, atol=1e-15)
+        moved[angle] = float(e.segment.core_positions()[-1] @ e.segment.normal) - n0
+    # vented stiffness ~9 N/m: 0.1 N moves the tip by millimetres within 0.06 s
+    assert moved[0.0] > 1e-3 and moved[math.pi] < -1e-3, moved
+    # drawn: magnitude in the range, direction 0 or pi; the v0 draws are unchanged
+    e2 = JamSegmentEnv(lateral_load_range=(0.05, 0.15), **KW)
+    plain = JamSegmentEnv(**KW)
+    angles = set()
+    for s in range(8):
+        info, ref = e2.reset(seed=s)[1], plain.reset(seed=s)[1]
+        assert 0.05 <= info["lateral_load"] <= 0.15 and ref["lateral_load"] == 0.0
+        assert (info["payload_mass"], info["payload_step"], info["target_index"]) == \
+            (ref["payload_mass"], ref["payload_step"], ref["target_index"])
+        angles.add(info["lateral_angle"])
+    assert angles == {0.0, math.pi}
+    with pytest.raises(ValueError, match=r"lateral_load_range\[0\]=-0.1 .*\[0, inf\)"):
+        JamSegmentEnv(lateral_load_range=(-0.1, 0.1), **KW)
+    with pytest.raises(ValueError, match=r"conditioning_cycles=11 .*\[0, 10\]"):
+        JamSegmentEnv(conditioning_cycles=11, **KW)
+
+
+def _jam_shortening(env) -> float:
+    """Tip shortening along the axis (units of L) of the start state jammed at full vacuum
+    for 0.2 s (damped)."""
+    seg = env.segment
+    seg.set_state(env._start_state)
+    axis = np.asarray(env.config.axis)
+    s0 = float((seg.tip_position() - seg.core_positions()[0]) @ axis)
+    seg.world.damping_rate = 20.0
+    seg.set_vacuum(1.0)
+    seg.run(0.2)
+    s1 = float((seg.tip_position() - seg.core_positions()[0]) @ axis)
+    seg.set_state(env._start_state)
+    return (s0 - s1) / env.config.length
+
+
+def test_a_conditioning_cycle_pre_compacts_the_sleeve(record_property):
+    """A fresh sleeve (area fraction 0.74) compacts for good when first jammed: a jam
+    shortens the segment by 7.5 % of L. After one vacuum cycle (``conditioning_cycles=1``,
+    JamSegment-v1) a jam shortens it by 3.9 %: the reversible part, the sleeve and core
+    squeezed by the vacuum (measured: 3.1 % after two cycles)."""
+    fresh = _jam_shortening(JamSegmentEnv(**KW))
+    cond = _jam_shortening(JamSegmentEnv(conditioning_cycles=1, **KW))
+    record_property("jam_shortening_fresh_conditioned", (fresh, cond))
+    print(f"\njam shortening: fresh {fresh:.4f} L, conditioned {cond:.4f} L")
+    assert fresh > 0.05 and cond < 0.6 * fresh, (fresh, cond)

@@ -242,3 +242,23 @@ def test_vector_env_same_step_equals_single_envs():
         v.close()
     with pytest.raises(ValueError, match="env_id='JamSegment4D-v0'"):
         make_vector_env(1, env_id="JamSegment4D-v0")
+
+
+def test_lateral_load_points_around_the_axis():
+    """3D lateral load: ``lateral_load`` N at ``lateral_angle`` from n1 toward n2, normal to
+    the axis, drawn uniformly over the circle; on from the payload's step."""
+    e = JamSegment3DEnv(lateral_load_range=(0.1, 0.1), payload_time_range=(0.0, 0.0), **KW)
+    frame = e.segment.frame  # rows: axis, n1, n2
+    angles = []
+    for s in range(6):
+        _, info = e.reset(seed=s)
+        assert not e.segment._tip_force.any()
+        e.step(np.zeros(N_ACT, np.float32))
+        ang = info["lateral_angle"]
+        angles.append(ang)
+        np.testing.assert_allclose(
+            e.segment._tip_force, 0.1 * (math.cos(ang) * frame[1] + math.sin(ang) * frame[2]),
+            atol=1e-15)
+        assert abs(e.segment._tip_force @ frame[0]) < 1e-15
+    assert min(angles) >= 0.0 and max(angles) < 2 * math.pi and len(set(angles)) == 6
+    e.close()

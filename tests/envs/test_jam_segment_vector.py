@@ -216,3 +216,18 @@ def test_step_worlds_reports_a_diverged_world_and_goes_on():
         step_worlds([segs[1].world], [1], np.zeros((2, 1)))
     with pytest.raises(ValueError, match="distinct"):
         step_worlds([segs[1].world, segs[1].world], [1])
+
+
+def test_native_equals_sync_with_a_lateral_load():
+    """JamSegment-v1's lateral tip load (a tip force set when the payload is hung) reaches
+    the batched physics exactly as it reaches a single env's."""
+    kw = dict(KW, lateral_load_range=(0.05, 0.15), payload_time_range=(0.0, 0.5))
+    native = make_vector_env(2, **kw)
+    sync = gym.make_vec("JamSegment-v0", num_envs=2, vectorization_mode="sync", **kw)
+    try:
+        _compare(native, sync, 3)  # every payload is hung by step 3 of 4
+        assert all(e.segment._tip_force.any() for e in native.envs)
+        _compare(native, sync, 7)  # and on through autoresets
+    finally:
+        native.close()
+        sync.close()
