@@ -554,7 +554,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register the ``evaluate`` subcommand."""
     p = sub.add_parser("evaluate", help="evaluate controllers or a PPO policy on JamSegment-v0 "
                        "(or --env)", description=__doc__.split("\n\n")[0])
-    p.add_argument("--env", choices=["JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0"], default=None,
+    p.add_argument("--env", choices=["JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0"],
+                   default=None,
                    help="environment id (default: the --model run's, else JamSegment-v0)")
     p.add_argument("--agent", action="append", required=True,
                    choices=list(AGENTS) + ["all"],
