@@ -154,6 +154,13 @@ def test_yaml_defaults_fit_the_sample_budget():
     assert keyed["gamma"] == 0.95
 
 
+def test_v1_takes_the_v0_budget_with_a_bang_bang_residual():
+    v0, v1 = resolve_hyperparams(), resolve_hyperparams(env_id="JamSegment-v1")
+    assert v0["residual"] == "pid" and v1["residual"] == "bang-bang"
+    assert {k: x for k, x in v1.items() if k != "residual"} == \
+        {k: x for k, x in v0.items() if k != "residual"}
+
+
 # ---------------------------------------------------------------------- a training run
 def test_smoke_run_writes_the_run_directory(smoke_run):
     run = smoke_run
