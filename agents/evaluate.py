@@ -552,10 +552,11 @@ def _run(args: argparse.Namespace) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register the ``evaluate`` subcommand."""
+    from agents.train import ENV_IDS
+
     p = sub.add_parser("evaluate", help="evaluate controllers or a PPO policy on JamSegment-v0 "
                        "(or --env)", description=__doc__.split("\n\n")[0])
-    p.add_argument("--env", choices=["JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0"],
-                   default=None,
+    p.add_argument("--env", choices=list(ENV_IDS), default=None,
                    help="environment id (default: the --model run's, else JamSegment-v0)")
     p.add_argument("--agent", action="append", required=True,
                    choices=list(AGENTS) + ["all"],

@@ -64,15 +64,17 @@ def test_jamgym_imports_without_gymnasium():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
-def test_check_env_passes_without_warnings():
+@pytest.mark.parametrize("env_id", ["JamSegment-v0", "JamSegment-v1"])
+def test_check_env_passes_without_warnings(env_id):
     """Gymnasium's checker (through gymnasium.make, so the spec's render and close checks
-    run too) with every warning an error. Allow-list: none needed at present."""
-    allowed: tuple[str, ...] = ()
+    run too) with every warning an error. Allow-list: making v0 warns that v1 exists
+    (Gymnasium's version semantics; v1 is the task in which jamming pays)."""
+    allowed = (r".*JamSegment-v0 is out of date",) if env_id.endswith("v0") else ()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for msg in allowed:
             warnings.filterwarnings("ignore", message=msg)
-        e = gym.make("jamgym:JamSegment-v0", render_mode="rgb_array", **KW)
+        e = gym.make(f"jamgym:{env_id}", render_mode="rgb_array", **KW)
         assert e.spec.max_episode_steps == DEFAULT_EPISODE_LENGTH
         check_env(e.unwrapped)
         e.close()
