@@ -54,7 +54,7 @@ from envs.jam_segment import VELOCITY_TIME
 __all__ = ["CONTROLLERS", "PID_SETTLING_TIME", "PID_SETTLING_ERROR", "ControlSpec",
            "Controller", "PIDController", "BangBangController", "NeverJamController",
            "AlwaysJamController", "OpenLoopController", "DEFAULT_FEEDFORWARD",
-           "DEFAULT_FEEDFORWARD_3D", "Obs", "control_spec", "make_controller",
+           "DEFAULT_FEEDFORWARD_3D", "Obs", "VENT_RULES", "control_spec", "make_controller",
            "tracking_error"]
 
 #: (target tip lateral offset / L, actuation fraction) of the default ``JamSegment-v0``:
@@ -71,6 +71,12 @@ DEFAULT_FEEDFORWARD_3D: tuple[tuple[float, float], ...] = (
     (0.00136, 0.0), (0.14155, 0.4), (0.33989, 0.6), (0.49041, 0.8))
 
 _REQUIRED = ("positions", "velocities", "vacuum", "target")
+
+#: What vents a jammed gate (:class:`PIDController`, :class:`BangBangController`):
+#: ``"error"``, the tracking error exceeding ``unjam_error``; ``"target"``, the target's
+#: tip moving by more than ``unjam_error`` from where it was at the jam (an error that a
+#: load makes is then carried jammed: venting under a load only lets the segment collapse).
+VENT_RULES: tuple[str, ...] = ("error", "target")
 
 
 @dataclass(frozen=True)
@@ -479,8 +485,11 @@ class _Gated(Controller):
     def __init__(self, spec: ControlSpec, *, error: str, settle_error: float,
                  settle_velocity: float, settle_time: float, unjam_error: float,
                  relax_delay: float | None, relax_time: float, relax_fraction: float,
-                 jam_vacuum: float) -> None:
+                 jam_vacuum: float, vent_on: str = "error") -> None:
         super().__init__(spec)
+        if vent_on not in VENT_RULES:
+            raise ValueError(f"vent_on={vent_on!r} is not one of {', '.join(VENT_RULES)}")
+        self.vent_on = vent_on
         if not 0.0 <= jam_vacuum <= 1.0:
             raise ValueError(f"jam_vacuum={jam_vacuum!r} is outside [0, 1]")
         self.jam_vacuum = float(jam_vacuum)
@@ -506,19 +515,25 @@ class _Gated(Controller):
         self.relax_time = float(relax_time)
         self.relax_fraction = float(relax_fraction)
 
-    def _gate(self, e: np.ndarray, edot: np.ndarray,
-              st: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Update the jam state (columns ``jammed``, ``calm_time``, ``jam_time``) from the
-        error and its rate ``(n, d)`` (their magnitudes); return the jammed mask after this
-        step's decision and the mask of envs that jam at this step."""
+    def _gate(self, e: np.ndarray, edot: np.ndarray, st: np.ndarray,
+              target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Update the jam state (columns ``jammed``, ``calm_time``, ``jam_time``,
+        ``jam_target``) from the error and its rate ``(n, d)`` (their magnitudes) and the
+        target's lateral tip offset ``(n, d)``; return the jammed mask after this step's
+        decision and the mask of envs that jam at this step."""
         cj, cc, ct = self._col("jammed"), self._col("calm_time"), self._col("jam_time")
+        cg = self._cols("jam_target")
         jammed = st[:, cj] > 0.5
         e_mag = _mag(e)
         calm = (e_mag < self.settle_error) & (_mag(edot) < self.settle_velocity)
         st[:, cc] = np.where(~jammed & calm, st[:, cc] + self.dt, 0.0)
         st[:, ct] = np.where(jammed, st[:, ct] + self.dt, 0.0)
         go_jam = ~jammed & (st[:, cc] >= self.settle_time - 1e-9)
-        go_vent = jammed & (e_mag > self.unjam_error)
+        if self.vent_on == "error":
+            go_vent = jammed & (e_mag > self.unjam_error)
+        else:  # "target": only a new target vents; a load's error is carried jammed
+            go_vent = jammed & (_mag(target - st[:, cg]) > self.unjam_error)
+        st[:, cg] = np.where(go_jam[:, None], target, st[:, cg])
         jammed = (jammed | go_jam) & ~go_vent
         st[:, cj] = jammed
         st[:, ct] = np.where(jammed, st[:, ct], 0.0)
@@ -559,7 +574,9 @@ class PIDController(_Gated):
 
     Vacuum (hysteresis): vented while tracking; jam (command ``jam_vacuum``) once
     ``|e| < settle_error`` and ``|de/dt| < settle_velocity`` have held for ``settle_time`` s;
-    vent again only if ``|e| > unjam_error``. At the jam the actuation is held at the PID's
+    vent again only if ``|e| > unjam_error`` (``vent_on="target"``: only if the target's
+    tip has moved by more than ``unjam_error`` since the jam, :data:`VENT_RULES`). At the
+    jam the actuation is held at the PID's
     steady part ``a_ff + ki I`` (plus ``jammed_gain`` times the P and D terms; the
     integrator is frozen); after ``relax_delay`` s jammed (the vacuum lags its command by
     the env's ``vacuum_time_constant``, 0.15 s by default) it ramps to ``relax_fraction`` of
@@ -584,8 +601,8 @@ class PIDController(_Gated):
     ``vacuum=0.0`` tracks without jamming.
     """
 
-    state_names = ("integral", "jammed", "calm_time", "jam_time", "hold")
-    vector_states = ("integral", "hold")
+    state_names = ("integral", "jammed", "calm_time", "jam_time", "hold", "jam_target")
+    vector_states = ("integral", "hold", "jam_target")
 
     def __init__(self, spec: ControlSpec, *, kp: float = 2.0, ki: float = 1.0,
                  kd: float = 0.6, integral_limit: float = 0.3, integral_band: float = 0.03,
@@ -594,12 +611,13 @@ class PIDController(_Gated):
                  settle_time: float = 0.3, unjam_error: float = 0.1,
                  relax_delay: float | None = 0.3, relax_time: float = 0.2,
                  relax_fraction: float = 0.0, jam_vacuum: float = 0.4,
-                 jammed_gain: float = 0.0, vacuum: float | None = None) -> None:
+                 jammed_gain: float = 0.0, vacuum: float | None = None,
+                 vent_on: str = "error") -> None:
         super().__init__(spec, error=error, settle_error=settle_error,
                          settle_velocity=settle_velocity, settle_time=settle_time,
                          unjam_error=unjam_error, relax_delay=relax_delay,
                          relax_time=relax_time, relax_fraction=relax_fraction,
-                         jam_vacuum=jam_vacuum)
+                         jam_vacuum=jam_vacuum, vent_on=vent_on)
         for name, val in (("kp", kp), ("ki", ki), ("kd", kd),
                           ("integral_limit", integral_limit), ("integral_band", integral_band),
                           ("integral_rate", integral_rate)):
@@ -623,7 +641,7 @@ class PIDController(_Gated):
         sat = self.spec.saturate
         n = len(e)
         if self.vacuum is None:
-            jammed, now = self._gate(e, edot, st)
+            jammed, now = self._gate(e, edot, st, obs.target[:, -1, 1:])
         else:
             jammed = now = np.zeros(n, dtype=bool)
         a_ff = self.spec.feedforward_vector(obs.target[:, -1, 1:]) if self.feedforward \
@@ -653,7 +671,8 @@ class PIDController(_Gated):
 
 class BangBangController(_Gated):
     """Full actuation while the tip is short of the target, none past it; the vacuum by the
-    same hysteresis gate, hold and relaxation as :class:`PIDController`.
+    same hysteresis gate (and ``vent_on`` rule), hold and relaxation as
+    :class:`PIDController`.
 
     ``a = 1`` if ``e + lead de/dt > deadband``, ``a = 0`` if it is below ``-deadband``, else
     the previous actuation (``e``: lateral tracking error, units of ``L``; ``lead`` s: the
@@ -664,20 +683,20 @@ class BangBangController(_Gated):
     keeps the tip vibrating.
     """
 
-    state_names = ("last", "mean", "jammed", "calm_time", "jam_time", "hold")
-    vector_states = ("last", "mean", "hold")
+    state_names = ("last", "mean", "jammed", "calm_time", "jam_time", "hold", "jam_target")
+    vector_states = ("last", "mean", "hold", "jam_target")
 
     def __init__(self, spec: ControlSpec, *, deadband: float = 0.0, lead: float = 0.1,
                  error: str = "tip", settle_error: float = 0.02, settle_velocity: float = 1.0,
                  settle_time: float = 0.1, unjam_error: float = 0.1,
                  relax_delay: float | None = 0.3, relax_time: float = 0.2,
                  relax_fraction: float = 0.0, jam_vacuum: float = 1.0,
-                 mean_time: float = 0.1) -> None:
+                 mean_time: float = 0.1, vent_on: str = "error") -> None:
         super().__init__(spec, error=error, settle_error=settle_error,
                          settle_velocity=settle_velocity, settle_time=settle_time,
                          unjam_error=unjam_error, relax_delay=relax_delay,
                          relax_time=relax_time, relax_fraction=relax_fraction,
-                         jam_vacuum=jam_vacuum)
+                         jam_vacuum=jam_vacuum, vent_on=vent_on)
         for name, val in (("deadband", deadband), ("lead", lead)):
             if not (val >= 0 and math.isfinite(val)):
                 raise ValueError(f"{name}={val!r} is outside the valid range [0, inf)")
@@ -688,7 +707,7 @@ class BangBangController(_Gated):
     def _act(self, obs: Obs, st: np.ndarray) -> np.ndarray:
         e, edot = _lateral_error(obs, self.error)
         cl, cm, ch = self._cols("last"), self._cols("mean"), self._cols("hold")
-        jammed, now = self._gate(e, edot, st)
+        jammed, now = self._gate(e, edot, st, obs.target[:, -1, 1:])
         st[:, ch] = np.where(now[:, None], st[:, cm], st[:, ch])
         sw = e + self.lead * edot
         if sw.shape[1] == 1:

@@ -106,9 +106,19 @@ JamSegment-v0: &planar
 # residual's base is bang-bang, the best baseline there (it jams early and drops the
 # tendon, which v1 rewards; the gated PID jams late). Measured on 10 seeds before training:
 # bang-bang -5.77, pid -8.75, pid without jamming -9.66, never-jam -11.35.
+#
+# The base's gate vents only for a new target (`vent_on: target`), not for the error that
+# the lateral load makes: with the gate's default (`error`), a residual that lowered the
+# vacuum a little let the jammed segment yield under the load, the base then vented at
+# 0.1 L of error and the segment collapsed (4 of 50 test episodes lost by 7-10 to
+# bang-bang; README). Bang-bang alone never vents on the 10 seeds above, either rule.
+# Model selection on 16 held-out episodes rather than 8: over 8, the best and the last
+# model differed by less than the test seeds' spread of their difference.
 JamSegment-v1:
   <<: *planar
   residual: bang-bang
+  residual_params: {vent_on: target}
+  eval_episodes: 16
 
 # Budget: the 3D segment is dearer per control step than the planar one: its default
 # control step is 0.1 s of physics (0.02 s x time_scale 5, see envs/jam_segment3d.py),

@@ -189,6 +189,34 @@ def test_pid_vacuum_gate_hysteresis_hold_and_relax(structure):
     assert a[0] == 0 and a[1] == 1.0
 
 
+@pytest.mark.parametrize("name", ["pid", "bang-bang"])
+def test_gate_vents_on_a_new_target_only_with_vent_on_target(structure, name):
+    """``vent_on="target"``: an error that a load makes (the target still) is carried
+    jammed; a target that moves by more than ``unjam_error`` vents; the default vents on
+    the error."""
+    kw = dict(control_period=0.01, settle_error=0.01, settle_velocity=0.05,
+              settle_time=0.05, unjam_error=0.1)
+    with pytest.raises(ValueError, match="vent_on='load' is not one of error, target"):
+        make_controller(name, structure, vent_on="load", **kw)
+    for rule in ("error", "target"):
+        ctl = make_controller(name, structure, vent_on=rule, **kw)
+        jam, st = ctl.jam_vacuum, None
+
+        def step(e, tip=0.1366):
+            nonlocal st
+            a, st = ctl.predict(synthetic(structure, e, target_tip=tip), state=st)
+            return a[0]
+
+        assert [step(0.005) for _ in range(6)][-2:] == [jam, jam]  # jammed when calm
+        loaded = step(0.2)  # the tip pushed 0.2 L off a target that has not moved
+        assert loaded == (0.0 if rule == "error" else jam)
+        if rule == "target":
+            assert step(0.2, tip=0.1366 - 0.05) == jam  # the target moves, within the band
+            assert step(0.0, tip=0.1366 + 0.15) == 0.0  # a new target: vented
+            assert [step(0.005, tip=0.2866) for _ in range(6)][-1] == jam  # jams again
+            assert step(0.2, tip=0.2866) == jam  # and remembers the new target
+
+
 def test_pid_anti_windup(structure):
     ctl = make_controller("pid", structure, vacuum=0.0)
     ci = ctl.state_names.index("integral")

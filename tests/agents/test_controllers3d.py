@@ -71,7 +71,8 @@ def test_spec_reads_dimension_tendons_and_time_scale_from_the_env(env, structure
     ctl = make_controller("pid", env)
     assert ctl.dt == pytest.approx(0.02 / 5.0, rel=1e-3)  # controller time
     assert ctl.state_names == ("integral_n1", "integral_n2", "jammed", "calm_time",
-                               "jam_time", "hold_n1", "hold_n2")
+                               "jam_time", "hold_n1", "hold_n2", "jam_target_n1",
+                               "jam_target_n2")
     # feed-forward: (start, 0) and (|target tip offset|, 0.6)
     (x0, a0), (x1, a1) = spec.feedforward
     obs, _ = u.reset(seed=0)

@@ -138,7 +138,9 @@ def test_loaded_policy_replays_the_training_time_evaluation(residual_run):
 
 
 def test_residual_run_resumes_at_its_step_count(tmp_path):
-    run = train(timesteps=64, seed=2, out_dir=tmp_path / "run", **RUN)
+    """... with its controller's parameters (saved with the model, rebuilt on loading)."""
+    hp = {**HP, "residual_params": {"vent_on": "target"}}
+    run = train(timesteps=64, seed=2, out_dir=tmp_path / "run", **{**RUN, "hyperparams": hp})
     train(resume=run, timesteps=128)
     import json
 
@@ -148,7 +150,10 @@ def test_residual_run_resumes_at_its_step_count(tmp_path):
 
     model = PPO.load(run / "last_model.zip", device="cpu")
     assert model.num_timesteps == 128
-    assert model.jamgym_residual == {"controller": "pid", "params": {}, "scale": 0.3}
+    assert model.jamgym_residual == {"controller": "pid", "params": {"vent_on": "target"},
+                                     "scale": 0.3}
+    policy = load_policy(run / "last_model.zip", env=make_vector_env(1, **TINY_ENV))
+    assert policy.controller.vent_on == "target"
 
 
 @pytest.mark.parametrize("hp, message", [
@@ -157,6 +162,8 @@ def test_residual_run_resumes_at_its_step_count(tmp_path):
     ({"residual_scale": 1.5}, r"residual_scale=1.5 is outside the valid range \(0, 1\]"),
     ({"residual_params": {"kp_typo": 1.0}}, r"residual_params=\{'kp_typo': 1.0\} for the 'pid'"),
     ({"residual_params": [1]}, r"residual_params must be a mapping"),
+    ({"residual_params": {"vent_on": "load"}},
+     r"for the 'pid' controller: vent_on='load' is not one of error, target"),
 ])
 def test_bad_residual_hyperparameters_name_the_field(tmp_path, hp, message):
     with pytest.raises(TrainConfigError, match=message):

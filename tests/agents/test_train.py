@@ -157,8 +157,12 @@ def test_yaml_defaults_fit_the_sample_budget():
 def test_v1_takes_the_v0_budget_with_a_bang_bang_residual():
     v0, v1 = resolve_hyperparams(), resolve_hyperparams(env_id="JamSegment-v1")
     assert v0["residual"] == "pid" and v1["residual"] == "bang-bang"
-    assert {k: x for k, x in v1.items() if k != "residual"} == \
-        {k: x for k, x in v0.items() if k != "residual"}
+    # the base vents on a new target only; the selection takes twice v0's episodes
+    assert v0["residual_params"] == {} and v1["residual_params"] == {"vent_on": "target"}
+    assert (v0["eval_episodes"], v1["eval_episodes"]) == (8, 16)
+    own = ("residual", "residual_params", "eval_episodes")
+    assert {k: x for k, x in v1.items() if k not in own} == \
+        {k: x for k, x in v0.items() if k not in own}
 
 
 # ---------------------------------------------------------------------- a training run
