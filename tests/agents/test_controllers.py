@@ -202,7 +202,7 @@ def test_gate_vents_on_a_new_target_only_with_vent_on_target(structure, name):
         ctl = make_controller(name, structure, vent_on=rule, **kw)
         jam, st = ctl.jam_vacuum, None
 
-        def step(e, tip=0.1366):
+        def step(e, tip=0.1366, ctl=ctl):
             nonlocal st
             a, st = ctl.predict(synthetic(structure, e, target_tip=tip), state=st)
             return a[0]
