@@ -103,6 +103,9 @@ def _run_batch(venv: Any, predictor: Any, seeds: list[int],
     trace of env 0 when ``record``."""
     k = len(seeds)
     obs, info = venv.reset(seed=list(seeds))
+    deterministic = bool(getattr(predictor, "deterministic", True))
+    if not deterministic and hasattr(predictor, "seed_episodes"):
+        predictor.seed_episodes(seeds)  # action noise from each episode's seed
     structure = getattr(venv, "observation_structure", None)
     dim = 2
     if hasattr(venv, "get_attr"):
@@ -132,7 +135,7 @@ def _run_batch(venv: Any, predictor: Any, seeds: list[int],
                  "payload_deflection": [0.0], "payload_hung": [False], "time": [0.0]}
     while not done.all():
         actions, state = predictor.predict(obs, state=state, episode_start=episode_start,
-                                           deterministic=True)
+                                           deterministic=deterministic)
         actions = np.asarray(actions, dtype=np.float32).reshape(k, -1)
         obs, reward, term, trunc, info = venv.step(actions)
         episode_start = np.zeros(k, dtype=bool)
@@ -191,13 +194,18 @@ def _summary(values: list[float]) -> tuple[float, float, float]:
 def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None,
              num_envs: int = 1, progress: bool = True, *, model: str | None = None,
              params: dict[str, Any] | None = None, record: bool = False,
-             name: str | None = None, env_id: str = "JamSegment-v0") -> dict[str, Any]:
+             name: str | None = None, env_id: str = "JamSegment-v0",
+             deterministic: bool | None = None) -> dict[str, Any]:
     """Evaluate one agent on ``episodes`` episodes (episode ``i``: reset seed ``seed + i``).
 
     ``agent``: a controller name, ``"ppo"`` (with ``model``) or a predictor object (see
     :func:`make_agent`; ``params`` go to the controller). ``env_id``: ``"JamSegment-v0"``
     or ``"JamSegment3D-v0"``; ``env_kwargs``: its arguments. ``num_envs``: episodes per
     batch (results do not depend on it).
+    ``deterministic``: for a PPO policy, act with the mean action (True) or with samples of
+    its Gaussian (False; the noise of episode ``i`` drawn from its seed, so also
+    independent of the batching); None: the run's own choice (hyperparameter
+    ``eval_deterministic``, True for runs that predate it). Controllers are deterministic.
     ``record``: also return ``"trace"``, the step-by-step record of episode 0 (observations,
     actions, vacuum, errors) for :func:`plot_episode`.
 
@@ -222,6 +230,8 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     k = min(num_envs, episodes)
     venvs: dict[int, Any] = {k: make_vector_env(k, env_id=env_id, **kwargs)}
     predictor = make_agent(agent, venvs[k], model=model, params=params)
+    if deterministic is not None and hasattr(predictor, "deterministic"):
+        predictor.deterministic = bool(deterministic)  # controllers have no such choice
     per_episode: list[dict[str, Any]] = []
     trace = None
     bar = tqdm(total=episodes, desc=f"evaluate {label}", unit="ep", disable=not progress,
@@ -251,6 +261,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
         result["params"] = _to_jsonable(params or {})
     if model is not None:
         result["model"] = str(model)
+    result["deterministic"] = bool(getattr(predictor, "deterministic", True))
     for m in METRICS[1:]:
         mu, sd, _ = _summary([e[m] for e in per_episode])
         result[f"mean_{m}"] = mu
@@ -266,16 +277,17 @@ def evaluate_agents(agents: list[Any], episodes: int, seed: int,
                     env_kwargs: dict[str, Any] | None = None, num_envs: int = 1,
                     progress: bool = True, *, model: str | None = None,
                     params: dict[str, dict[str, Any]] | None = None,
-                    record: bool = False,
-                    env_id: str = "JamSegment-v0") -> dict[str, dict[str, Any]]:
+                    record: bool = False, env_id: str = "JamSegment-v0",
+                    deterministic: bool | None = None) -> dict[str, dict[str, Any]]:
     """:func:`evaluate` each agent on the same seeds; ``{name: result}`` in order.
-    ``params``: controller name -> its constructor parameters."""
+    ``params``: controller name -> its constructor parameters; ``deterministic``: for
+    ``ppo`` (see :func:`evaluate`)."""
     out: dict[str, dict[str, Any]] = {}
     for agent in agents:
         label = agent if isinstance(agent, str) else type(agent).__name__
         out[label] = evaluate(agent, episodes, seed, env_kwargs, num_envs, progress,
                               model=model, params=(params or {}).get(label), record=record,
-                              name=label, env_id=env_id)
+                              name=label, env_id=env_id, deterministic=deterministic)
     return out
 
 
@@ -454,9 +466,9 @@ def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Pa
 def record_video(agent: Any, seed: int, path: str | Path,
                  env_kwargs: dict[str, Any] | None = None, *, model: str | None = None,
                  params: dict[str, Any] | None = None, fps: int | None = None,
-                 env_id: str = "JamSegment-v0") -> Path:
+                 env_id: str = "JamSegment-v0", deterministic: bool | None = None) -> Path:
     """GIF of one episode (reset seed ``seed``) from the env's ``rgb_array`` frames,
-    written with matplotlib's ``PillowWriter``."""
+    written with matplotlib's ``PillowWriter``; ``deterministic`` as in :func:`evaluate`."""
     import gymnasium
     import matplotlib
 
@@ -470,13 +482,18 @@ def record_video(agent: Any, seed: int, path: str | Path,
     env = gymnasium.make(env_id, render_mode="rgb_array", **(env_kwargs or {}))
     try:
         predictor = make_agent(agent, env, model=model, params=params)
+        if deterministic is not None and hasattr(predictor, "deterministic"):
+            predictor.deterministic = bool(deterministic)
+        det = bool(getattr(predictor, "deterministic", True))
+        if not det and hasattr(predictor, "seed_episodes"):
+            predictor.seed_episodes([seed])
         obs, _ = env.reset(seed=seed)
         frames = [env.render()]
         state, start, done = None, True, False
         while not done:
             action, state = predictor.predict(obs, state=state,
                                               episode_start=np.array([start]),
-                                              deterministic=True)
+                                              deterministic=det)
             start = False
             obs, _, term, trunc, _ = env.step(np.asarray(action, dtype=np.float32))
             frames.append(env.render())
@@ -529,7 +546,8 @@ def _run(args: argparse.Namespace) -> int:
         raise SystemExit("--params must be a JSON object {agent: {parameter: value}}")
     results = evaluate_agents(agents, args.episodes, args.seed, env_kwargs, args.num_envs,
                               progress=not args.no_progress, model=args.model, params=params,
-                              record=args.plot, env_id=env_id)
+                              record=args.plot, env_id=env_id,
+                              deterministic=args.deterministic)
     print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
     print(format_table(results))
@@ -545,7 +563,7 @@ def _run(args: argparse.Namespace) -> int:
         if args.video:
             p = record_video(name, args.seed, Path(args.out) / f"episode_{name}.gif",
                              env_kwargs, model=args.model, params=params.get(name),
-                             env_id=env_id)
+                             env_id=env_id, deterministic=args.deterministic)
             print(f"wrote {p}")
     return 0
 
@@ -573,6 +591,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help='the env\'s arguments as JSON, e.g. \'{"episode_length": 20}\'')
     p.add_argument("--params", default=None,
                    help='controller parameters as JSON, e.g. \'{"pid": {"kp": 2.0}}\'')
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--deterministic", dest="deterministic", action="store_const",
+                      const=True, default=None,
+                      help="ppo acts with its mean action (default: as the run evaluated)")
+    mode.add_argument("--stochastic", dest="deterministic", action="store_const",
+                      const=False, help="ppo samples its actions (noise seeded per episode)")
     p.add_argument("--plot", action="store_true", help="PNG of the first episode per agent")
     p.add_argument("--video", action="store_true", help="GIF of the first episode per agent")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

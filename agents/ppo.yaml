@@ -37,6 +37,9 @@ default:
     clip_reward: 10.0
   eval_freq: 10000        # env steps between evaluations (0: none)
   eval_episodes: 10       # episodes per evaluation, held-out seeds 10000 + i
+  # evaluations act with the policy's mean action (true) or sample its Gaussian (false,
+  # noise from a fixed seed); saved with the model as jamgym evaluate's default for it
+  eval_deterministic: true
   checkpoint_freq: 10000  # env steps between checkpoints (0: only the final one)
   # residual PPO (agents/residual.py): the policy adds at most residual_scale (env action
   # units) to this controller's action (a name of agents.controllers.CONTROLLERS, its
@@ -119,6 +122,13 @@ JamSegment-v1:
   residual: bang-bang
   residual_params: {vent_on: target}
   eval_episodes: 16
+  # Evaluate the policy as it is trained: stochastic. The base acts at the bounds of the
+  # action box (bang-bang: tendon 0 or 1, vacuum 0 or 1), so the env clips one side of the
+  # exploration noise and the policy PPO improves is the clipped Gaussian, not its mean.
+  # Measured (run out/runs/ppo_v1b: this section but `eval_deterministic: true`) on the 16
+  # held-out episodes: the last model scores -7.34 acting with its mean and -4.90 sampled,
+  # the base alone -5.02 (README, "Results on JamSegment-v1").
+  eval_deterministic: false
 
 # Budget: the 3D segment is dearer per control step than the planar one: its default
 # control step is 0.1 s of physics (0.02 s x time_scale 5, see envs/jam_segment3d.py),

@@ -136,6 +136,19 @@ class ResidualPolicy:
         self.config = policy.config
         self.env_kwargs = policy.env_kwargs
 
+    @property
+    def deterministic(self) -> bool:
+        """How ``jamgym evaluate`` runs it (the policy's; see ``PolicyPredictor``)."""
+        return self.policy.deterministic
+
+    @deterministic.setter
+    def deterministic(self, value: bool) -> None:
+        self.policy.deterministic = bool(value)
+
+    def seed_episodes(self, seeds: Any) -> None:
+        """Seed the policy's action noise per env (``PolicyPredictor.seed_episodes``)."""
+        self.policy.seed_episodes(seeds)
+
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:

@@ -74,6 +74,9 @@ ENV_ID = "JamSegment-v0"
 ENV_IDS = ("JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0")
 #: evaluation episode ``i`` is reset with seed ``EVAL_SEED_BASE + i``
 EVAL_SEED_BASE = 10_000
+#: the second key of the per-episode noise streams of a stochastic ``jamgym evaluate``
+#: (:meth:`PolicyPredictor.seed_episodes`), apart from the env's own seeding
+NOISE_STREAM = 0x5EED
 #: resumed runs reseed their envs above this (disjoint from training and evaluation seeds)
 RESUME_SEED_BASE = 2**32
 #: the most envs an evaluation steps at once (more episodes run several per env)
@@ -202,6 +205,7 @@ def _spec() -> dict[str, Any]:
         "residual": optional(choice(*_controller_names())),
         "residual_scale": real(0.0, 1.0, lo_open=True),
         "residual_params": _check_params,
+        "eval_deterministic": _check_bool,
     }
 
 
@@ -697,9 +701,16 @@ def _run_callback_class() -> type:
             self.eval_env.obs_rms = copy.deepcopy(train_norm.obs_rms)
             self.eval_env.seed(EVAL_SEED_BASE)
             t_start = time.time()
-            returns, lengths = evaluate_policy(
-                self.model, self.eval_env, n_eval_episodes=self.plan.hp["eval_episodes"],
-                deterministic=True, return_episode_rewards=True, warn=False)
+            import torch
+
+            # a stochastic evaluation draws its noise from its own seeded stream: the same
+            # for every evaluation, and the training's random state is left as it was
+            with torch.random.fork_rng():
+                torch.manual_seed(EVAL_SEED_BASE)
+                returns, lengths = evaluate_policy(
+                    self.model, self.eval_env, n_eval_episodes=self.plan.hp["eval_episodes"],
+                    deterministic=self.plan.hp["eval_deterministic"],
+                    return_episode_rewards=True, warn=False)
             r = np.asarray(returns, dtype=float)
             n = np.asarray(lengths, dtype=int)
             row = {"timesteps": t, "mean_return": float(r.mean()), "std_return": float(r.std()),
@@ -858,6 +869,8 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
             model.jamgym_env_action_space = env_space if hp["rescale_actions"] and \
                 residual is None else None
             model.jamgym_residual = residual
+            # how the run's evaluations act, and so jamgym evaluate's default for the model
+            model.jamgym_deterministic = bool(hp["eval_deterministic"])
             remaining, suffix = plan.timesteps, ""
         else:
             step = plan.resume_step
@@ -1007,6 +1020,31 @@ class PolicyPredictor:
         self._env_space = getattr(model, "jamgym_env_action_space", None)
         self.action_space = self._env_space if self._env_space is not None \
             else model.action_space
+        #: how ``jamgym evaluate`` runs this policy: the mean action (True) or samples of
+        #: the Gaussian it was trained as (the run's hyperparameter ``eval_deterministic``)
+        self.deterministic = bool(getattr(model, "jamgym_deterministic", True))
+        self._rngs: list[np.random.Generator] | None = None
+
+    def seed_episodes(self, seeds: Sequence[int]) -> None:
+        """Seed the action noise of a stochastic rollout, one stream per env (row) from its
+        episode's reset seed, so a stochastic evaluation does not depend on the batching."""
+        self._rngs = [np.random.default_rng([int(s), NOISE_STREAM]) for s in seeds]
+
+    def _sample(self, x: np.ndarray) -> np.ndarray:
+        """Actions drawn from the policy's Gaussian with the per-env streams, clipped to
+        the model's action space as SB3's ``predict`` does."""
+        import torch
+
+        single = x.ndim == len(self.model.observation_space.shape)
+        batch = x[None] if single else x
+        with torch.no_grad():
+            t, _ = self.model.policy.obs_to_tensor(batch)
+            d = self.model.policy.get_distribution(t).distribution
+            mean, std = d.mean.cpu().numpy(), d.stddev.cpu().numpy()
+        z = np.stack([g.standard_normal(mean.shape[1]) for g in self._rngs])
+        space = self.model.action_space
+        a = np.clip(mean + std * z, space.low, space.high).astype(np.float32)
+        return a[0] if single else a
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
         """Observations normalised with the saved statistics (no update)."""
@@ -1015,10 +1053,17 @@ class PolicyPredictor:
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Action(s) for one observation or a batch (SB3's ``predict``), in env units."""
-        action, state = self.model.predict(self.normalize(observation), state=state,
-                                           episode_start=episode_start,
-                                           deterministic=deterministic)
+        """Action(s) for one observation or a batch (SB3's ``predict``), in env units.
+
+        ``deterministic=False`` after :meth:`seed_episodes` (for as many envs as rows)
+        draws the noise from those streams; otherwise from SB3's (torch's global RNG)."""
+        x = self.normalize(observation)
+        rows = 1 if x.ndim == len(self.model.observation_space.shape) else len(x)
+        if not deterministic and self._rngs is not None and len(self._rngs) == rows:
+            action = self._sample(x)
+        else:
+            action, state = self.model.predict(x, state=state, episode_start=episode_start,
+                                               deterministic=deterministic)
         if self._env_space is not None:
             from agents.sb3_vec import to_env_action
 

@@ -137,6 +137,50 @@ def test_loaded_policy_replays_the_training_time_evaluation(residual_run):
     np.testing.assert_allclose(sorted(res["returns"]), sorted(want), rtol=1e-5)
 
 
+def test_stochastic_evaluation_is_seeded_per_episode(residual_run):
+    """``deterministic=False`` samples the policy's Gaussian with noise drawn from each
+    episode's seed: reproducible, independent of the batching, and not the mean action."""
+    from agents.evaluate import evaluate
+
+    kw = dict(model=str(residual_run), episodes=3, seed=7, env_kwargs=TINY_ENV,
+              progress=False)
+    det = evaluate("ppo", num_envs=3, **kw)
+    assert det["deterministic"] is True  # the run's default (eval_deterministic: true)
+    one = evaluate("ppo", num_envs=1, deterministic=False, **kw)
+    three = evaluate("ppo", num_envs=3, deterministic=False, **kw)
+    assert one["deterministic"] is False
+    np.testing.assert_allclose(one["returns"], three["returns"], rtol=1e-6)
+    assert not np.allclose(one["returns"], det["returns"], rtol=1e-6)
+
+
+def test_stochastic_run_evaluations_leave_the_training_unchanged(tmp_path):
+    """``eval_deterministic: false``: the run's evaluations sample (and differ from the
+    mean action's), the training is the same step for step, and the saved model keeps the
+    choice as jamgym evaluate's default."""
+    import csv
+
+    import torch
+    from stable_baselines3 import PPO
+
+    runs = {}
+    for det in (True, False):
+        hp = {**HP, "eval_deterministic": det}
+        runs[det] = train(timesteps=64, seed=4, out_dir=tmp_path / f"det{det}",
+                          **{**RUN, "hyperparams": hp})
+    models = {d: PPO.load(r / "last_model.zip", device="cpu") for d, r in runs.items()}
+    for a, b in zip(models[True].policy.parameters(), models[False].policy.parameters(),
+                    strict=True):
+        assert torch.equal(a, b)
+    evals = {}
+    for d, r in runs.items():
+        with (r / "evaluations.csv").open() as f:
+            evals[d] = [float(row["mean_return"]) for row in csv.DictReader(f)]
+    assert len(evals[True]) == len(evals[False]) == 2 and evals[True] != evals[False]
+    assert models[False].jamgym_deterministic is False
+    policy = load_policy(runs[False], env=make_vector_env(1, **TINY_ENV))
+    assert policy.deterministic is False
+
+
 def test_residual_run_resumes_at_its_step_count(tmp_path):
     """... with its controller's parameters (saved with the model, rebuilt on loading)."""
     hp = {**HP, "residual_params": {"vent_on": "target"}}

@@ -160,7 +160,8 @@ def test_v1_takes_the_v0_budget_with_a_bang_bang_residual():
     # the base vents on a new target only; the selection takes twice v0's episodes
     assert v0["residual_params"] == {} and v1["residual_params"] == {"vent_on": "target"}
     assert (v0["eval_episodes"], v1["eval_episodes"]) == (8, 16)
-    own = ("residual", "residual_params", "eval_episodes")
+    assert v0["eval_deterministic"] is True and v1["eval_deterministic"] is False
+    own = ("residual", "residual_params", "eval_episodes", "eval_deterministic")
     assert {k: x for k, x in v1.items() if k not in own} == \
         {k: x for k, x in v0.items() if k not in own}
 
