@@ -77,6 +77,9 @@ EVAL_SEED_BASE = 10_000
 #: the second key of the per-episode noise streams of a stochastic ``jamgym evaluate``
 #: (:meth:`PolicyPredictor.seed_episodes`), apart from the env's own seeding
 NOISE_STREAM = 0x5EED
+#: hyperparameters added after runs were saved without them, with the value that keeps
+#: such a run's behaviour when it is resumed
+_ADDED_KEYS: dict[str, Any] = {"eval_deterministic": True}
 #: resumed runs reseed their envs above this (disjoint from training and evaluation seeds)
 RESUME_SEED_BASE = 2**32
 #: the most envs an evaluation steps at once (more episodes run several per env)
@@ -616,7 +619,8 @@ def _plan_resume(resume, timesteps, given: dict[str, Any]) -> _Plan:
                          "(one is written every checkpoint_freq steps): nothing to resume "
                          "from; start a new run")
     step = ckpts[-1][0]
-    hp = _validate(cfg["hyperparams"])
+    # keys added since the run began take the values that keep its old behaviour
+    hp = _validate({**_ADDED_KEYS, **cfg["hyperparams"]})
     target = int(cfg["timesteps"])
     if timesteps is not None:
         target = check_int("timesteps", timesteps, step + 1, None)

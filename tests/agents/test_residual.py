@@ -200,6 +200,20 @@ def test_residual_run_resumes_at_its_step_count(tmp_path):
     assert policy.controller.vent_on == "target"
 
 
+def test_a_run_saved_before_eval_deterministic_resumes_deterministic(tmp_path):
+    import yaml
+
+    run = train(timesteps=64, seed=3, out_dir=tmp_path / "run", **RUN)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    del cfg["hyperparams"]["eval_deterministic"]  # as an older release wrote it
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    train(resume=run, timesteps=128)
+    from stable_baselines3 import PPO
+
+    model = PPO.load(run / "last_model.zip", device="cpu")
+    assert model.num_timesteps == 128 and model.jamgym_deterministic is True
+
+
 @pytest.mark.parametrize("hp, message", [
     ({"residual": "pdi"}, r"residual='pdi' is not one of 'pid', 'bang-bang'"),
     ({"residual_scale": 0.0}, r"residual_scale=0.0 is outside the valid range \(0, 1\]"),
