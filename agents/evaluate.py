@@ -97,15 +97,28 @@ def _info_value(info: dict[str, Any], key: str, i: int, default: float = 0.0) ->
     return info[key][i]
 
 
+def _set_deterministic(predictor: Any, deterministic: bool | None) -> None:
+    """Override a PPO predictor's acting mode (None: keep its own; controllers have none)."""
+    if deterministic is not None and hasattr(predictor, "deterministic"):
+        predictor.deterministic = bool(deterministic)
+
+
+def _start_episodes(predictor: Any, seeds: list[int]) -> bool:
+    """Whether ``predictor`` acts deterministically; if it samples, seed its noise per
+    episode from ``seeds``."""
+    deterministic = bool(getattr(predictor, "deterministic", True))
+    if not deterministic and hasattr(predictor, "seed_episodes"):
+        predictor.seed_episodes(seeds)
+    return deterministic
+
+
 def _run_batch(venv: Any, predictor: Any, seeds: list[int],
                record: bool) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     """One episode per env of ``venv`` (reset with ``seeds``): per-episode metrics, and the
     trace of env 0 when ``record``."""
     k = len(seeds)
     obs, info = venv.reset(seed=list(seeds))
-    deterministic = bool(getattr(predictor, "deterministic", True))
-    if not deterministic and hasattr(predictor, "seed_episodes"):
-        predictor.seed_episodes(seeds)  # action noise from each episode's seed
+    deterministic = _start_episodes(predictor, seeds)
     structure = getattr(venv, "observation_structure", None)
     dim = 2
     if hasattr(venv, "get_attr"):
@@ -230,8 +243,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     k = min(num_envs, episodes)
     venvs: dict[int, Any] = {k: make_vector_env(k, env_id=env_id, **kwargs)}
     predictor = make_agent(agent, venvs[k], model=model, params=params)
-    if deterministic is not None and hasattr(predictor, "deterministic"):
-        predictor.deterministic = bool(deterministic)  # controllers have no such choice
+    _set_deterministic(predictor, deterministic)
     per_episode: list[dict[str, Any]] = []
     trace = None
     bar = tqdm(total=episodes, desc=f"evaluate {label}", unit="ep", disable=not progress,
@@ -482,11 +494,8 @@ def record_video(agent: Any, seed: int, path: str | Path,
     env = gymnasium.make(env_id, render_mode="rgb_array", **(env_kwargs or {}))
     try:
         predictor = make_agent(agent, env, model=model, params=params)
-        if deterministic is not None and hasattr(predictor, "deterministic"):
-            predictor.deterministic = bool(deterministic)
-        det = bool(getattr(predictor, "deterministic", True))
-        if not det and hasattr(predictor, "seed_episodes"):
-            predictor.seed_episodes([seed])
+        _set_deterministic(predictor, deterministic)
+        det = _start_episodes(predictor, [seed])
         obs, _ = env.reset(seed=seed)
         frames = [env.render()]
         state, start, done = None, True, False
