@@ -1034,21 +1034,19 @@ class PolicyPredictor:
         episode's reset seed, so a stochastic evaluation does not depend on the batching."""
         self._rngs = [np.random.default_rng([int(s), NOISE_STREAM]) for s in seeds]
 
-    def _sample(self, x: np.ndarray) -> np.ndarray:
-        """Actions drawn from the policy's Gaussian with the per-env streams, clipped to
-        the model's action space as SB3's ``predict`` does."""
+    def _sample(self, batch: np.ndarray) -> np.ndarray:
+        """Actions ``(rows, action_dim)`` for a batch of normalised observations, drawn
+        from the policy's Gaussian with the per-env streams and clipped to the model's
+        action space as SB3's ``predict`` does."""
         import torch
 
-        single = x.ndim == len(self.model.observation_space.shape)
-        batch = x[None] if single else x
         with torch.no_grad():
             t, _ = self.model.policy.obs_to_tensor(batch)
             d = self.model.policy.get_distribution(t).distribution
             mean, std = d.mean.cpu().numpy(), d.stddev.cpu().numpy()
         z = np.stack([g.standard_normal(mean.shape[1]) for g in self._rngs])
         space = self.model.action_space
-        a = np.clip(mean + std * z, space.low, space.high).astype(np.float32)
-        return a[0] if single else a
+        return np.clip(mean + std * z, space.low, space.high).astype(np.float32)
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
         """Observations normalised with the saved statistics (no update)."""
@@ -1062,9 +1060,11 @@ class PolicyPredictor:
         ``deterministic=False`` after :meth:`seed_episodes` (for as many envs as rows)
         draws the noise from those streams; otherwise from SB3's (torch's global RNG)."""
         x = self.normalize(observation)
-        rows = 1 if x.ndim == len(self.model.observation_space.shape) else len(x)
-        if not deterministic and self._rngs is not None and len(self._rngs) == rows:
-            action = self._sample(x)
+        single = x.ndim == len(self.model.observation_space.shape)
+        batch = x[None] if single else x
+        if not deterministic and self._rngs is not None and len(self._rngs) == len(batch):
+            action = self._sample(batch)
+            action = action[0] if single else action
         else:
             action, state = self.model.predict(x, state=state, episode_start=episode_start,
                                                deterministic=deterministic)
