@@ -680,7 +680,9 @@ class BangBangController(_Gated):
     switches on the sign of the error alone). At the jam the actuation is held at its
     running mean (exponential, time constant ``mean_time`` s), then relaxed as the PID's.
     Defaults tuned on the default env; ``settle_velocity`` is loose because the relay
-    keeps the tip vibrating.
+    keeps the tip vibrating. On ``JamSegment-v1`` (lateral load, dearer tendon)
+    ``mean_time=1.0, relax_delay=0.0`` is better: a small hold, let go at once (-4.46
+    against -5.51 on 30 held-out seeds, with ``vent_on="target"``; ``agents/ppo.yaml``).
     """
 
     state_names = ("last", "mean", "jammed", "calm_time", "jam_time", "hold", "jam_target")

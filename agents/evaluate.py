@@ -97,8 +97,16 @@ def _info_value(info: dict[str, Any], key: str, i: int, default: float = 0.0) ->
     return info[key][i]
 
 
-def _set_deterministic(predictor: Any, deterministic: bool | None) -> None:
-    """Override a PPO predictor's acting mode (None: keep its own; controllers have none)."""
+def _set_deterministic(predictor: Any, deterministic: bool | None,
+                       expected: bool = False) -> None:
+    """Override a PPO predictor's acting mode (None: keep its own; controllers have none);
+    ``expected``: act deterministically with the mean of the clipped Gaussian."""
+    if expected and deterministic is False:
+        raise ValueError("expected=True acts deterministically: it cannot be combined with "
+                         "deterministic=False")
+    if expected and hasattr(predictor, "expected"):
+        predictor.expected = True
+        deterministic = True
     if deterministic is not None and hasattr(predictor, "deterministic"):
         predictor.deterministic = bool(deterministic)
 
@@ -208,7 +216,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
              num_envs: int = 1, progress: bool = True, *, model: str | None = None,
              params: dict[str, Any] | None = None, record: bool = False,
              name: str | None = None, env_id: str = "JamSegment-v0",
-             deterministic: bool | None = None) -> dict[str, Any]:
+             deterministic: bool | None = None, expected: bool = False) -> dict[str, Any]:
     """Evaluate one agent on ``episodes`` episodes (episode ``i``: reset seed ``seed + i``).
 
     ``agent``: a controller name, ``"ppo"`` (with ``model``) or a predictor object (see
@@ -219,6 +227,9 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     its Gaussian (False; the noise of episode ``i`` drawn from its seed, so also
     independent of the batching); None: the run's own choice (hyperparameter
     ``eval_deterministic``, True for runs that predate it). Controllers are deterministic.
+    ``expected``: for a PPO policy, act deterministically with the mean of its clipped
+    Gaussian, ``E[clip(a)]`` (what the sampled policy applies on average; see
+    :func:`agents.residual.clipped_gaussian_mean`) instead of ``clip(mean)``.
     ``record``: also return ``"trace"``, the step-by-step record of episode 0 (observations,
     actions, vacuum, errors) for :func:`plot_episode`.
 
@@ -243,7 +254,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     k = min(num_envs, episodes)
     venvs: dict[int, Any] = {k: make_vector_env(k, env_id=env_id, **kwargs)}
     predictor = make_agent(agent, venvs[k], model=model, params=params)
-    _set_deterministic(predictor, deterministic)
+    _set_deterministic(predictor, deterministic, expected)
     per_episode: list[dict[str, Any]] = []
     trace = None
     bar = tqdm(total=episodes, desc=f"evaluate {label}", unit="ep", disable=not progress,
@@ -274,6 +285,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     if model is not None:
         result["model"] = str(model)
     result["deterministic"] = bool(getattr(predictor, "deterministic", True))
+    result["expected"] = bool(getattr(predictor, "expected", False))
     for m in METRICS[1:]:
         mu, sd, _ = _summary([e[m] for e in per_episode])
         result[f"mean_{m}"] = mu
@@ -290,16 +302,18 @@ def evaluate_agents(agents: list[Any], episodes: int, seed: int,
                     progress: bool = True, *, model: str | None = None,
                     params: dict[str, dict[str, Any]] | None = None,
                     record: bool = False, env_id: str = "JamSegment-v0",
-                    deterministic: bool | None = None) -> dict[str, dict[str, Any]]:
+                    deterministic: bool | None = None, expected: bool = False
+                    ) -> dict[str, dict[str, Any]]:
     """:func:`evaluate` each agent on the same seeds; ``{name: result}`` in order.
-    ``params``: controller name -> its constructor parameters; ``deterministic``: for
-    ``ppo`` (see :func:`evaluate`)."""
+    ``params``: controller name -> its constructor parameters; ``deterministic`` and
+    ``expected``: for ``ppo`` (see :func:`evaluate`)."""
     out: dict[str, dict[str, Any]] = {}
     for agent in agents:
         label = agent if isinstance(agent, str) else type(agent).__name__
         out[label] = evaluate(agent, episodes, seed, env_kwargs, num_envs, progress,
                               model=model, params=(params or {}).get(label), record=record,
-                              name=label, env_id=env_id, deterministic=deterministic)
+                              name=label, env_id=env_id, deterministic=deterministic,
+                              expected=expected)
     return out
 
 
@@ -478,9 +492,11 @@ def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Pa
 def record_video(agent: Any, seed: int, path: str | Path,
                  env_kwargs: dict[str, Any] | None = None, *, model: str | None = None,
                  params: dict[str, Any] | None = None, fps: int | None = None,
-                 env_id: str = "JamSegment-v0", deterministic: bool | None = None) -> Path:
+                 env_id: str = "JamSegment-v0", deterministic: bool | None = None,
+                 expected: bool = False) -> Path:
     """GIF of one episode (reset seed ``seed``) from the env's ``rgb_array`` frames,
-    written with matplotlib's ``PillowWriter``; ``deterministic`` as in :func:`evaluate`."""
+    written with matplotlib's ``PillowWriter``; ``deterministic`` and ``expected`` as in
+    :func:`evaluate`."""
     import gymnasium
     import matplotlib
 
@@ -494,7 +510,7 @@ def record_video(agent: Any, seed: int, path: str | Path,
     env = gymnasium.make(env_id, render_mode="rgb_array", **(env_kwargs or {}))
     try:
         predictor = make_agent(agent, env, model=model, params=params)
-        _set_deterministic(predictor, deterministic)
+        _set_deterministic(predictor, deterministic, expected)
         det = _start_episodes(predictor, [seed])
         obs, _ = env.reset(seed=seed)
         frames = [env.render()]
@@ -556,7 +572,7 @@ def _run(args: argparse.Namespace) -> int:
     results = evaluate_agents(agents, args.episodes, args.seed, env_kwargs, args.num_envs,
                               progress=not args.no_progress, model=args.model, params=params,
                               record=args.plot, env_id=env_id,
-                              deterministic=args.deterministic)
+                              deterministic=args.deterministic, expected=args.expected)
     print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
     print(format_table(results))
@@ -572,7 +588,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.video:
             p = record_video(name, args.seed, Path(args.out) / f"episode_{name}.gif",
                              env_kwargs, model=args.model, params=params.get(name),
-                             env_id=env_id, deterministic=args.deterministic)
+                             env_id=env_id, deterministic=args.deterministic,
+                             expected=args.expected)
             print(f"wrote {p}")
     return 0
 
@@ -606,6 +623,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                       help="ppo acts with its mean action (default: as the run evaluated)")
     mode.add_argument("--stochastic", dest="deterministic", action="store_const",
                       const=False, help="ppo samples its actions (noise seeded per episode)")
+    mode.add_argument("--expected", action="store_true",
+                      help="ppo acts with the mean of its clipped Gaussian, E[clip(a)], "
+                           "deterministically (not clip(mean))")
     p.add_argument("--plot", action="store_true", help="PNG of the first episode per agent")
     p.add_argument("--video", action="store_true", help="GIF of the first episode per agent")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -40,6 +40,9 @@ default:
   # evaluations act with the policy's mean action (true) or sample its Gaussian (false,
   # noise from a fixed seed); saved with the model as jamgym evaluate's default for it
   eval_deterministic: true
+  # with eval_deterministic: act with the mean of the clipped Gaussian, E[clip(a)], rather
+  # than with clip(mean) (agents.residual.clipped_gaussian_mean); saved with the model too
+  eval_expected: false
   checkpoint_freq: 10000  # env steps between checkpoints (0: only the final one)
   # residual PPO (agents/residual.py): the policy adds at most residual_scale (env action
   # units) to this controller's action (a name of agents.controllers.CONTROLLERS, its
@@ -120,15 +123,23 @@ JamSegment-v0: &planar
 JamSegment-v1:
   <<: *planar
   residual: bang-bang
-  residual_params: {vent_on: target}
+  # The base's hold is retuned for v1 (mean_time 1.0 s, relax_delay 0): at the jam bang-bang
+  # holds a slow running mean of its relay (a small tendon) and lets it go at once. The
+  # default (a 0.1 s mean held for 0.3 s) suits v0; on v1 it leaves the smallest target's
+  # shape 0.056 L off. Measured on held-out seeds 10000-10029: -4.46 +- 1.35 against
+  # -5.51 +- 0.79 with the defaults (+1.05 +- 0.15, 29/30 better; README).
+  residual_params: {vent_on: target, mean_time: 1.0, relax_delay: 0.0}
   eval_episodes: 16
-  # Evaluate the policy as it is trained: stochastic. The base acts at the bounds of the
-  # action box (bang-bang: tendon 0 or 1, vacuum 0 or 1), so the env clips one side of the
-  # exploration noise and the policy PPO improves is the clipped Gaussian, not its mean.
-  # Measured (run out/runs/ppo_v1b: this section but `eval_deterministic: true`) on the 16
-  # held-out episodes: the last model scores -7.34 acting with its mean and -4.90 sampled,
-  # the base alone -5.02 (README, "Results on JamSegment-v1").
-  eval_deterministic: false
+  # Evaluate the policy PPO trains, without its noise: the mean of the clipped Gaussian.
+  # The base acts at the bounds of the action box (bang-bang: tendon 0 or 1, vacuum 0 or
+  # 1), so the env clips one side of the exploration noise and the policy PPO improves is
+  # the clipped Gaussian. Its mean action, clip(mean), is a different policy; sampling it
+  # adds noise that the chaotic jammed segment amplifies; E[clip(a)] is what the sampled
+  # policy applies on average. Measured on 30 held-out episodes (seeds 10000-10029) with the
+  # 40,960-step checkpoint of run out/runs/ppo_v1b: -4.54 with E[clip(a)], -5.08 sampled;
+  # on 16 of them its mean action scored -7.31 (README, "Results on JamSegment-v1").
+  eval_deterministic: true
+  eval_expected: true
 
 # Budget: the 3D segment is dearer per control step than the planar one: its default
 # control step is 0.1 s of physics (0.02 s x time_scale 5, see envs/jam_segment3d.py),

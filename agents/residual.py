@@ -21,6 +21,7 @@ training env (:class:`ResidualVecEnv`, an SB3 ``VecEnvWrapper``) and a loaded po
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,30 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvStepReturn, VecEnvWrapper
 
 __all__ = ["ResidualVecEnv", "ResidualPolicy", "residual_action", "augment_space",
-           "augment_observation"]
+           "augment_observation", "clipped_gaussian_mean"]
+
+_erf = np.vectorize(math.erf, otypes=[np.float64])
+
+
+def clipped_gaussian_mean(mean: Any, std: Any, low: Any, high: Any) -> np.ndarray:
+    """``E[clip(X, low, high)]`` for ``X ~ N(mean, std^2)``, elementwise (closed form; the
+    arguments broadcast; ``std = 0`` gives ``clip(mean, low, high)``).
+
+    The deterministic action of a policy whose Gaussian samples are clipped: the action
+    the sampled policy applies on average, which ``clip(mean)`` is not once the mean sits
+    near a bound (where the clip removes one side of the noise)."""
+    m, sd, lo, hi = (np.atleast_1d(x).astype(np.float64) for x in np.broadcast_arrays(
+        *(np.asarray(x, dtype=np.float64) for x in (mean, std, low, high))))
+    out = np.clip(m, lo, hi)
+    pos = sd > 0
+    if np.any(pos):
+        m, sd, lo, hi = m[pos], sd[pos], lo[pos], hi[pos]
+        a, b = (lo - m) / sd, (hi - m) / sd
+        cdf_a, cdf_b = (0.5 * (1.0 + _erf(x / math.sqrt(2.0))) for x in (a, b))
+        pdf_a, pdf_b = (np.exp(-0.5 * x * x) / math.sqrt(2.0 * math.pi) for x in (a, b))
+        e = lo * cdf_a + hi * (1.0 - cdf_b) + m * (cdf_b - cdf_a) + sd * (pdf_a - pdf_b)
+        out[pos] = np.clip(e, lo, hi)
+    return out.reshape(np.shape(np.broadcast(*(np.asarray(x) for x in (mean, std, low, high)))))
 
 
 def residual_action(base: np.ndarray, residual: np.ndarray, scale: np.ndarray,
@@ -145,6 +169,16 @@ class ResidualPolicy:
     def deterministic(self, value: bool) -> None:
         self.policy.deterministic = bool(value)
 
+    @property
+    def expected(self) -> bool:
+        """With ``deterministic``: act with the mean of the clipped action distribution
+        instead of the clipped mean action (see ``PolicyPredictor.expected``)."""
+        return self.policy.expected
+
+    @expected.setter
+    def expected(self, value: bool) -> None:
+        self.policy.expected = bool(value)
+
     def seed_episodes(self, seeds: Any) -> None:
         """Seed the policy's action noise per env (``PolicyPredictor.seed_episodes``)."""
         self.policy.seed_episodes(seeds)
@@ -156,8 +190,16 @@ class ResidualPolicy:
         controller's memory."""
         obs = np.asarray(observation, dtype=np.float32)
         base, state = self.controller.predict(obs, state=state, episode_start=episode_start)
-        r, _ = self.policy.predict(augment_observation(obs, base),
-                                   deterministic=deterministic)
+        aug = augment_observation(obs, base)
+        if deterministic and self.expected:
+            # the env gets clip(base + s clip(r, -1, 1), low, high) = clip(base + s r, lo, hi)
+            # with lo = max(low, base - s), hi = min(high, base + s): one clip of a Gaussian
+            mean, std = self.policy.gaussian(aug)
+            b = np.asarray(base, dtype=np.float64)
+            lo, hi = np.maximum(self._low, b - self.scale), np.minimum(self._high, b + self.scale)
+            a = clipped_gaussian_mean(b + self.scale * mean, self.scale * std, lo, hi)
+            return a.astype(np.float32), state
+        r, _ = self.policy.predict(aug, deterministic=deterministic)
         return residual_action(base, r, self.scale, self._low, self._high), state
 
     def __repr__(self) -> str:

@@ -79,7 +79,7 @@ EVAL_SEED_BASE = 10_000
 NOISE_STREAM = 0x5EED
 #: hyperparameters added after runs were saved without them, with the value that keeps
 #: such a run's behaviour when it is resumed
-_ADDED_KEYS: dict[str, Any] = {"eval_deterministic": True}
+_ADDED_KEYS: dict[str, Any] = {"eval_deterministic": True, "eval_expected": False}
 #: resumed runs reseed their envs above this (disjoint from training and evaluation seeds)
 RESUME_SEED_BASE = 2**32
 #: the most envs an evaluation steps at once (more episodes run several per env)
@@ -209,6 +209,7 @@ def _spec() -> dict[str, Any]:
         "residual_scale": real(0.0, 1.0, lo_open=True),
         "residual_params": _check_params,
         "eval_deterministic": _check_bool,
+        "eval_expected": _check_bool,
     }
 
 
@@ -257,6 +258,9 @@ def _validate(hp: dict[str, Any]) -> dict[str, Any]:
     if out["batch_size"] > rollout:
         raise ValueError(f"batch_size={out['batch_size']} is outside the valid range "
                          f"[2, n_steps * n_envs = {rollout}]")
+    if out["eval_expected"] and not out["eval_deterministic"]:
+        raise ValueError("eval_expected=True acts deterministically (the mean of the clipped "
+                         "Gaussian): it needs eval_deterministic=True, got False")
     return out
 
 
@@ -709,10 +713,13 @@ def _run_callback_class() -> type:
 
             # a stochastic evaluation draws its noise from its own seeded stream: the same
             # for every evaluation, and the training's random state is left as it was
+            hp = self.plan.hp
+            actor = _ExpectedActor(self.model, self.eval_env, hp) if hp["eval_expected"] \
+                else self.model
             with torch.random.fork_rng():
                 torch.manual_seed(EVAL_SEED_BASE)
                 returns, lengths = evaluate_policy(
-                    self.model, self.eval_env, n_eval_episodes=self.plan.hp["eval_episodes"],
+                    actor, self.eval_env, n_eval_episodes=self.plan.hp["eval_episodes"],
                     deterministic=self.plan.hp["eval_deterministic"],
                     return_episode_rewards=True, warn=False)
             r = np.asarray(returns, dtype=float)
@@ -799,6 +806,45 @@ def _make_envs(plan: _Plan):
     return train_env, eval_env
 
 
+class _ExpectedActor:
+    """The trainer's evaluation with ``eval_expected``: the model acting with the mean of its
+    clipped Gaussian (``predict`` for SB3's ``evaluate_policy`` on the run's eval env).
+
+    A plain policy's action is ``E[clip(X, -1, 1)]``. A residual policy's env applies
+    ``clip(base + s clip(r, -1, 1), low, high)``, one clip of ``base + s X`` to
+    ``[max(low, base - s), min(high, base + s)]``; the actor returns the ``r`` that makes
+    it the mean of that clip (the base is the tail of the raw observation)."""
+
+    def __init__(self, model: Any, eval_env: Any, hp: dict[str, Any]) -> None:
+        self.model, self.eval_env = model, eval_env
+        self.residual = hp["residual"] is not None
+        self.scale = float(hp["residual_scale"])
+
+    def predict(self, observation: np.ndarray, state: Any = None,
+                episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        import torch
+
+        from agents.residual import ResidualVecEnv, clipped_gaussian_mean
+
+        with torch.no_grad():
+            t, _ = self.model.policy.obs_to_tensor(observation)
+            d = self.model.policy.get_distribution(t).distribution
+            mean, std = d.mean.cpu().numpy(), d.stddev.cpu().numpy()
+        if not self.residual:
+            return clipped_gaussian_mean(mean, std, -1.0, 1.0).astype(np.float32), state
+        env = self.eval_env
+        while not isinstance(env, ResidualVecEnv):  # under VecNormalize and VecMonitor
+            env = env.venv
+        space = env.env_action_space
+        base = self.eval_env.get_original_obs()[:, -mean.shape[1]:].astype(np.float64)
+        s = self.scale
+        lo = np.maximum(space.low.astype(np.float64), base - s)
+        hi = np.minimum(space.high.astype(np.float64), base + s)
+        a = clipped_gaussian_mean(base + s * mean, s * std, lo, hi)
+        return np.clip((a - base) / s, -1.0, 1.0).astype(np.float32), state
+
+
 def _residual_info(hp: dict[str, Any]) -> dict[str, Any] | None:
     """What a saved model needs to rebuild its residual rule (None: a plain policy)."""
     if hp["residual"] is None:
@@ -875,6 +921,7 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
             model.jamgym_residual = residual
             # how the run's evaluations act, and so jamgym evaluate's default for the model
             model.jamgym_deterministic = bool(hp["eval_deterministic"])
+            model.jamgym_expected = bool(hp["eval_expected"])
             remaining, suffix = plan.timesteps, ""
         else:
             step = plan.resume_step
@@ -1027,6 +1074,10 @@ class PolicyPredictor:
         #: how ``jamgym evaluate`` runs this policy: the mean action (True) or samples of
         #: the Gaussian it was trained as (the run's hyperparameter ``eval_deterministic``)
         self.deterministic = bool(getattr(model, "jamgym_deterministic", True))
+        #: with ``deterministic``: act with ``E[clip(a)]``, the mean of the clipped Gaussian
+        #: (:func:`agents.residual.clipped_gaussian_mean`; what the trained, sampled policy
+        #: applies on average) instead of ``clip(mean)``, SB3's deterministic action
+        self.expected = bool(getattr(model, "jamgym_expected", False))
         self._rngs: list[np.random.Generator] | None = None
 
     def seed_episodes(self, seeds: Sequence[int]) -> None:
@@ -1038,12 +1089,7 @@ class PolicyPredictor:
         """Actions ``(rows, action_dim)`` for a batch of normalised observations, drawn
         from the policy's Gaussian with the per-env streams and clipped to the model's
         action space as SB3's ``predict`` does."""
-        import torch
-
-        with torch.no_grad():
-            t, _ = self.model.policy.obs_to_tensor(batch)
-            d = self.model.policy.get_distribution(t).distribution
-            mean, std = d.mean.cpu().numpy(), d.stddev.cpu().numpy()
+        mean, std = self._distribution(batch)
         z = np.stack([g.standard_normal(mean.shape[1]) for g in self._rngs])
         space = self.model.action_space
         return np.clip(mean + std * z, space.low, space.high).astype(np.float32)
@@ -1052,13 +1098,45 @@ class PolicyPredictor:
         """Observations normalised with the saved statistics (no update)."""
         return self.vec_normalize.normalize_obs(np.asarray(observation, dtype=np.float32))
 
+    def gaussian(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation of the policy's Gaussian (before any clipping, in
+        the model's action units) for one observation or a batch (env observations)."""
+        x = self.normalize(observation)
+        single = x.ndim == len(self.model.observation_space.shape)
+        mean, std = self._distribution(x[None] if single else x)
+        return (mean[0], std[0]) if single else (mean, std)
+
+    def _distribution(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation ``(rows, action_dim)`` of the Gaussian for a batch of
+        normalised observations."""
+        import torch
+
+        with torch.no_grad():
+            t, _ = self.model.policy.obs_to_tensor(batch)
+            d = self.model.policy.get_distribution(t).distribution
+            return d.mean.cpu().numpy(), d.stddev.cpu().numpy()
+
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Action(s) for one observation or a batch (SB3's ``predict``), in env units.
 
         ``deterministic=False`` after :meth:`seed_episodes` (for as many envs as rows)
-        draws the noise from those streams; otherwise from SB3's (torch's global RNG)."""
+        draws the noise from those streams; otherwise from SB3's (torch's global RNG).
+        ``deterministic=True`` with :attr:`expected` acts with the clipped Gaussian's
+        mean."""
+        if deterministic and self.expected:
+            from agents.residual import clipped_gaussian_mean
+
+            mean, std = self.gaussian(observation)
+            space = self.model.action_space
+            action = clipped_gaussian_mean(mean, std, space.low, space.high).astype(np.float32)
+            if self._env_space is not None:
+                from agents.sb3_vec import to_env_action
+
+                action = to_env_action(action, self._env_space.low.astype(np.float64),
+                                       self._env_space.high.astype(np.float64))
+            return action, state
         x = self.normalize(observation)
         single = x.ndim == len(self.model.observation_space.shape)
         batch = x[None] if single else x

@@ -13,7 +13,13 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from agents.controllers import make_controller  # noqa: E402
-from agents.residual import ResidualPolicy, ResidualVecEnv, residual_action  # noqa: E402
+from agents.residual import (  # noqa: E402
+    ResidualPolicy,
+    ResidualVecEnv,
+    augment_observation,
+    clipped_gaussian_mean,
+    residual_action,
+)
 from agents.sb3_vec import make_sb3_vec_env  # noqa: E402
 from agents.train import TrainConfigError, load_policy, train  # noqa: E402
 from envs.vector import make_vector_env  # noqa: E402
@@ -153,6 +159,58 @@ def test_stochastic_evaluation_is_seeded_per_episode(residual_run):
     assert not np.allclose(one["returns"], det["returns"], rtol=1e-6)
 
 
+@pytest.mark.parametrize("mean,std,low,high", [
+    (0.5, 0.2, 0.0, 1.0), (1.0, 0.11, 0.0, 1.0), (-0.3, 0.4, 0.0, 1.0),
+    (0.95, 0.1, 0.7, 1.0), (2.0, 0.5, -1.0, 1.0), (0.0, 3.0, -1.0, 1.0)])
+def test_clipped_gaussian_mean_matches_monte_carlo(mean, std, low, high):
+    """The closed form of E[clip(X, low, high)] against 2e6 samples (4 standard errors)."""
+    x = np.clip(np.random.default_rng(3).normal(mean, std, 2_000_000), low, high)
+    got = clipped_gaussian_mean(mean, std, low, high)
+    assert abs(float(got) - x.mean()) <= 4 * x.std() / np.sqrt(x.size) + 1e-12
+    # no noise: the clipped mean; a mean at a bound gains half the one-sided noise
+    assert clipped_gaussian_mean(mean, 0.0, low, high) == pytest.approx(
+        np.clip(mean, low, high))
+    np.testing.assert_allclose(clipped_gaussian_mean([1.0, 0.0], 0.1, 0.0, 1.0),
+                               [1.0 - 0.1 / np.sqrt(2 * np.pi), 0.1 / np.sqrt(2 * np.pi)],
+                               rtol=1e-12)
+
+
+def test_expected_action_is_the_mean_of_the_sampled_actions(residual_run):
+    """``expected``: the residual policy acts with the average of the actions its sampled
+    Gaussian gives through the env's rule (clip of r, then of base + s r), not with the
+    action of its mean; jamgym evaluate runs it deterministically and says so."""
+    from agents.evaluate import evaluate
+
+    venv = make_vector_env(2, **TINY_ENV)
+    policy = load_policy(residual_run, env=venv)
+    obs, _ = venv.reset(seed=[1, 2])
+    start = np.ones(2, bool)
+    base, _ = policy.controller.predict(obs, episode_start=start)
+    mean_act, _ = policy.predict(obs, episode_start=start, deterministic=True)
+    policy.expected = True
+    got, _ = policy.predict(obs, episode_start=start, deterministic=True)
+    mu, sd = policy.policy.gaussian(augment_observation(obs, base))
+    z = np.random.default_rng(0).standard_normal((200_000,) + mu.shape)
+    low, high = venv.single_action_space.low, venv.single_action_space.high
+    samples = residual_action(np.broadcast_to(base, z.shape), mu + sd * z, policy.scale,
+                              low, high).astype(np.float64)
+    se = samples.std(axis=0) / np.sqrt(len(z))
+    assert np.all(np.abs(got - samples.mean(axis=0)) <= 4 * se + 1e-6)
+    # at the vented base's vacuum (0, a bound) the clip keeps only the noise's upper half:
+    # the average is above the mean's action
+    assert np.all(base[:, 0] == 0.0) and np.all(got[:, 0] > mean_act[:, 0] + 0.02)
+    venv.close()
+
+    kw = dict(model=str(residual_run), episodes=2, seed=7, env_kwargs=TINY_ENV, num_envs=2,
+              progress=False)
+    a, b = evaluate("ppo", expected=True, **kw), evaluate("ppo", expected=True, **kw)
+    assert a["expected"] is True and a["deterministic"] is True
+    np.testing.assert_array_equal(a["returns"], b["returns"])
+    assert evaluate("ppo", **kw)["expected"] is False
+    with pytest.raises(ValueError, match="expected=True.*deterministic=False"):
+        evaluate("ppo", expected=True, deterministic=False, **kw)
+
+
 def test_stochastic_run_evaluations_leave_the_training_unchanged(tmp_path):
     """``eval_deterministic: false``: the run's evaluations sample (and differ from the
     mean action's), the training is the same step for step, and the saved model keeps the
@@ -179,6 +237,40 @@ def test_stochastic_run_evaluations_leave_the_training_unchanged(tmp_path):
     assert models[False].jamgym_deterministic is False
     policy = load_policy(runs[False], env=make_vector_env(1, **TINY_ENV))
     assert policy.deterministic is False
+
+
+def test_expected_run_evaluations_replay_in_jamgym_evaluate(tmp_path):
+    """``eval_expected: true``: the trainer's evaluations (the model's r on ResidualVecEnv,
+    inverted from the clipped Gaussian's mean) give the returns that jamgym evaluate gets
+    from the loaded policy (the closed form on the env's actions), which it runs that way by
+    default; the training is the plain run's."""
+    import csv
+    import json
+
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.evaluate import evaluate
+
+    hp = {**HP, "eval_expected": True}
+    run = train(timesteps=64, seed=4, out_dir=tmp_path / "exp", **{**RUN, "hyperparams": hp})
+    plain = train(timesteps=64, seed=4, out_dir=tmp_path / "plain", **RUN)
+    a, b = (PPO.load(r / "last_model.zip", device="cpu") for r in (run, plain))
+    for x, y in zip(a.policy.parameters(), b.policy.parameters(), strict=True):
+        assert torch.equal(x, y)
+    assert a.jamgym_expected is True and b.jamgym_expected is False
+    best = json.loads((run / "best.json").read_text())
+    with (run / "evaluations.csv").open() as f:
+        row = next(r for r in csv.DictReader(f) if int(r["timesteps"]) == best["timesteps"])
+    res = evaluate("ppo", model=str(run), episodes=2, seed=10_000, env_kwargs=TINY_ENV,
+                   num_envs=2, progress=False)
+    assert res["expected"] is True and res["deterministic"] is True
+    want = [float(x) for x in row["returns"].split()]
+    np.testing.assert_allclose(sorted(res["returns"]), sorted(want), rtol=1e-5)
+    with (plain / "evaluations.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["mean_return"]) for r in rows] != [
+        float(r["mean_return"]) for r in csv.DictReader((run / "evaluations.csv").open())]
 
 
 def test_residual_run_resumes_at_its_step_count(tmp_path):
@@ -222,6 +314,9 @@ def test_a_run_saved_before_eval_deterministic_resumes_deterministic(tmp_path):
     ({"residual_params": [1]}, r"residual_params must be a mapping"),
     ({"residual_params": {"vent_on": "load"}},
      r"for the 'pid' controller: vent_on='load' is not one of error, target"),
+    ({"eval_expected": True, "eval_deterministic": False},
+     r"eval_expected=True acts deterministically .* needs eval_deterministic=True"),
+    ({"eval_expected": "yes"}, r"eval_expected"),
 ])
 def test_bad_residual_hyperparameters_name_the_field(tmp_path, hp, message):
     with pytest.raises(TrainConfigError, match=message):

@@ -158,10 +158,14 @@ def test_v1_takes_the_v0_budget_with_a_bang_bang_residual():
     v0, v1 = resolve_hyperparams(), resolve_hyperparams(env_id="JamSegment-v1")
     assert v0["residual"] == "pid" and v1["residual"] == "bang-bang"
     # the base vents on a new target only; the selection takes twice v0's episodes
-    assert v0["residual_params"] == {} and v1["residual_params"] == {"vent_on": "target"}
+    # and its hold is retuned for v1
+    assert v0["residual_params"] == {}
+    assert v1["residual_params"] == {"vent_on": "target", "mean_time": 1.0, "relax_delay": 0.0}
     assert (v0["eval_episodes"], v1["eval_episodes"]) == (8, 16)
-    assert v0["eval_deterministic"] is True and v1["eval_deterministic"] is False
-    own = ("residual", "residual_params", "eval_episodes", "eval_deterministic")
+    # v1 evaluates with the mean of the clipped Gaussian
+    assert v0["eval_deterministic"] is True and v1["eval_deterministic"] is True
+    assert v0["eval_expected"] is False and v1["eval_expected"] is True
+    own = ("residual", "residual_params", "eval_episodes", "eval_expected")
     assert {k: x for k, x in v1.items() if k not in own} == \
         {k: x for k, x in v0.items() if k not in own}
 
