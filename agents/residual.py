@@ -29,7 +29,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvStepReturn, VecEnvWrapper
 
 __all__ = ["ResidualVecEnv", "ResidualPolicy", "residual_action", "augment_space",
-           "augment_observation", "clipped_gaussian_mean"]
+           "augment_observation", "clipped_gaussian_mean", "expected_action"]
 
 _erf = np.vectorize(math.erf, otypes=[np.float64])
 
@@ -61,6 +61,18 @@ def residual_action(base: np.ndarray, residual: np.ndarray, scale: np.ndarray,
     r = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
     a = np.asarray(base, dtype=np.float64) + scale * r
     return np.clip(a, low, high).astype(np.float32)
+
+
+def expected_action(base: np.ndarray, mean: np.ndarray, std: np.ndarray, scale: np.ndarray,
+                    space: spaces.Box) -> np.ndarray:
+    """``E[residual_action(base, X, scale, low, high)]`` for a residual ``X ~ N(mean,
+    std^2)``: the env applies ``clip(base + s clip(X, -1, 1), low, high)``, one clip of
+    ``base + s X`` to ``[max(low, base - s), min(high, base + s)]``, whose mean is
+    :func:`clipped_gaussian_mean` (float64, the env's units)."""
+    b = np.asarray(base, dtype=np.float64)
+    lo = np.maximum(space.low.astype(np.float64), b - scale)
+    hi = np.minimum(space.high.astype(np.float64), b + scale)
+    return clipped_gaussian_mean(b + scale * np.asarray(mean), scale * np.asarray(std), lo, hi)
 
 
 def augment_space(observation_space: spaces.Box, action_space: spaces.Box) -> spaces.Box:
@@ -192,12 +204,8 @@ class ResidualPolicy:
         base, state = self.controller.predict(obs, state=state, episode_start=episode_start)
         aug = augment_observation(obs, base)
         if deterministic and self.expected:
-            # the env gets clip(base + s clip(r, -1, 1), low, high) = clip(base + s r, lo, hi)
-            # with lo = max(low, base - s), hi = min(high, base + s): one clip of a Gaussian
             mean, std = self.policy.gaussian(aug)
-            b = np.asarray(base, dtype=np.float64)
-            lo, hi = np.maximum(self._low, b - self.scale), np.minimum(self._high, b + self.scale)
-            a = clipped_gaussian_mean(b + self.scale * mean, self.scale * std, lo, hi)
+            a = expected_action(base, mean, std, self.scale, self.action_space)
             return a.astype(np.float32), state
         r, _ = self.policy.predict(aug, deterministic=deterministic)
         return residual_action(base, r, self.scale, self._low, self._high), state

@@ -806,6 +806,17 @@ def _make_envs(plan: _Plan):
     return train_env, eval_env
 
 
+def _gaussian(model: Any, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard deviation ``(rows, action_dim)`` of ``model``'s Gaussian for a
+    batch of normalised observations (before any clipping, in the model's action units)."""
+    import torch
+
+    with torch.no_grad():
+        t, _ = model.policy.obs_to_tensor(batch)
+        d = model.policy.get_distribution(t).distribution
+        return d.mean.cpu().numpy(), d.stddev.cpu().numpy()
+
+
 class _ExpectedActor:
     """The trainer's evaluation with ``eval_expected``: the model acting with the mean of its
     clipped Gaussian (``predict`` for SB3's ``evaluate_policy`` on the run's eval env).
@@ -818,31 +829,21 @@ class _ExpectedActor:
     def __init__(self, model: Any, eval_env: Any, hp: dict[str, Any]) -> None:
         self.model, self.eval_env = model, eval_env
         self.residual = hp["residual"] is not None
-        self.scale = float(hp["residual_scale"])
 
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        import torch
+        from agents.residual import ResidualVecEnv, clipped_gaussian_mean, expected_action
 
-        from agents.residual import ResidualVecEnv, clipped_gaussian_mean
-
-        with torch.no_grad():
-            t, _ = self.model.policy.obs_to_tensor(observation)
-            d = self.model.policy.get_distribution(t).distribution
-            mean, std = d.mean.cpu().numpy(), d.stddev.cpu().numpy()
+        mean, std = _gaussian(self.model, observation)
         if not self.residual:
             return clipped_gaussian_mean(mean, std, -1.0, 1.0).astype(np.float32), state
         env = self.eval_env
         while not isinstance(env, ResidualVecEnv):  # under VecNormalize and VecMonitor
             env = env.venv
-        space = env.env_action_space
         base = self.eval_env.get_original_obs()[:, -mean.shape[1]:].astype(np.float64)
-        s = self.scale
-        lo = np.maximum(space.low.astype(np.float64), base - s)
-        hi = np.minimum(space.high.astype(np.float64), base + s)
-        a = clipped_gaussian_mean(base + s * mean, s * std, lo, hi)
-        return np.clip((a - base) / s, -1.0, 1.0).astype(np.float32), state
+        a = expected_action(base, mean, std, env.scale, env.env_action_space)
+        return np.clip((a - base) / env.scale, -1.0, 1.0).astype(np.float32), state
 
 
 def _residual_info(hp: dict[str, Any]) -> dict[str, Any] | None:
@@ -1089,7 +1090,7 @@ class PolicyPredictor:
         """Actions ``(rows, action_dim)`` for a batch of normalised observations, drawn
         from the policy's Gaussian with the per-env streams and clipped to the model's
         action space as SB3's ``predict`` does."""
-        mean, std = self._distribution(batch)
+        mean, std = _gaussian(self.model, batch)
         z = np.stack([g.standard_normal(mean.shape[1]) for g in self._rngs])
         space = self.model.action_space
         return np.clip(mean + std * z, space.low, space.high).astype(np.float32)
@@ -1103,18 +1104,8 @@ class PolicyPredictor:
         the model's action units) for one observation or a batch (env observations)."""
         x = self.normalize(observation)
         single = x.ndim == len(self.model.observation_space.shape)
-        mean, std = self._distribution(x[None] if single else x)
+        mean, std = _gaussian(self.model, x[None] if single else x)
         return (mean[0], std[0]) if single else (mean, std)
-
-    def _distribution(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and standard deviation ``(rows, action_dim)`` of the Gaussian for a batch of
-        normalised observations."""
-        import torch
-
-        with torch.no_grad():
-            t, _ = self.model.policy.obs_to_tensor(batch)
-            d = self.model.policy.get_distribution(t).distribution
-            return d.mean.cpu().numpy(), d.stddev.cpu().numpy()
 
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
@@ -1125,22 +1116,17 @@ class PolicyPredictor:
         draws the noise from those streams; otherwise from SB3's (torch's global RNG).
         ``deterministic=True`` with :attr:`expected` acts with the clipped Gaussian's
         mean."""
-        if deterministic and self.expected:
-            from agents.residual import clipped_gaussian_mean
-
-            mean, std = self.gaussian(observation)
-            space = self.model.action_space
-            action = clipped_gaussian_mean(mean, std, space.low, space.high).astype(np.float32)
-            if self._env_space is not None:
-                from agents.sb3_vec import to_env_action
-
-                action = to_env_action(action, self._env_space.low.astype(np.float64),
-                                       self._env_space.high.astype(np.float64))
-            return action, state
         x = self.normalize(observation)
         single = x.ndim == len(self.model.observation_space.shape)
         batch = x[None] if single else x
-        if not deterministic and self._rngs is not None and len(self._rngs) == len(batch):
+        if deterministic and self.expected:
+            from agents.residual import clipped_gaussian_mean
+
+            mean, std = _gaussian(self.model, batch)
+            space = self.model.action_space
+            action = clipped_gaussian_mean(mean, std, space.low, space.high).astype(np.float32)
+            action = action[0] if single else action
+        elif not deterministic and self._rngs is not None and len(self._rngs) == len(batch):
             action = self._sample(batch)
             action = action[0] if single else action
         else:
