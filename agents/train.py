@@ -821,8 +821,9 @@ class _ExpectedActor:
     """The trainer's evaluation with ``eval_expected``: the model acting with the mean of its
     clipped Gaussian (``predict`` for SB3's ``evaluate_policy`` on the run's eval env).
 
-    A plain policy's action is ``E[clip(X, -1, 1)]``. A residual policy's env applies
-    ``clip(base + s clip(r, -1, 1), low, high)``, one clip of ``base + s X`` to
+    A plain policy's action is ``E[clip(X)]`` to the model's action box. A residual
+    policy's env applies ``clip(base + s clip(r, -1, 1), low, high)``, one clip of
+    ``base + s X`` to
     ``[max(low, base - s), min(high, base + s)]``; the actor returns the ``r`` that makes
     it the mean of that clip (the base is the tail of the raw observation)."""
 
@@ -836,8 +837,10 @@ class _ExpectedActor:
         from agents.residual import ResidualVecEnv, clipped_gaussian_mean, expected_action
 
         mean, std = _gaussian(self.model, observation)
-        if not self.residual:
-            return clipped_gaussian_mean(mean, std, -1.0, 1.0).astype(np.float32), state
+        if not self.residual:  # SB3 clips to the model's box ([-1, 1] with rescale_actions)
+            space = self.model.action_space
+            return clipped_gaussian_mean(mean, std, space.low, space.high).astype(np.float32), \
+                state
         env = self.eval_env
         while not isinstance(env, ResidualVecEnv):  # under VecNormalize and VecMonitor
             env = env.venv

@@ -239,11 +239,13 @@ def test_stochastic_run_evaluations_leave_the_training_unchanged(tmp_path):
     assert policy.deterministic is False
 
 
-def test_expected_run_evaluations_replay_in_jamgym_evaluate(tmp_path):
+@pytest.mark.parametrize("residual", ["pid", None])
+def test_expected_run_evaluations_replay_in_jamgym_evaluate(tmp_path, residual):
     """``eval_expected: true``: the trainer's evaluations (the model's r on ResidualVecEnv,
-    inverted from the clipped Gaussian's mean) give the returns that jamgym evaluate gets
-    from the loaded policy (the closed form on the env's actions), which it runs that way by
-    default; the training is the plain run's."""
+    inverted from the clipped Gaussian's mean; or, for a plain policy, that mean in
+    [-1, 1]) give the returns that jamgym evaluate gets from the loaded policy (the closed
+    form on the env's actions), which it runs that way by default; the training is that
+    of a run evaluated on the mean action."""
     import csv
     import json
 
@@ -252,9 +254,11 @@ def test_expected_run_evaluations_replay_in_jamgym_evaluate(tmp_path):
 
     from agents.evaluate import evaluate
 
-    hp = {**HP, "eval_expected": True}
+    base = {**HP, "residual": residual}
+    hp = {**base, "eval_expected": True}
     run = train(timesteps=64, seed=4, out_dir=tmp_path / "exp", **{**RUN, "hyperparams": hp})
-    plain = train(timesteps=64, seed=4, out_dir=tmp_path / "plain", **RUN)
+    plain = train(timesteps=64, seed=4, out_dir=tmp_path / "plain",
+                  **{**RUN, "hyperparams": base})
     a, b = (PPO.load(r / "last_model.zip", device="cpu") for r in (run, plain))
     for x, y in zip(a.policy.parameters(), b.policy.parameters(), strict=True):
         assert torch.equal(x, y)
