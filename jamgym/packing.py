@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import as_points, check_int, check_real
+from ._checks import as_points, check_choice, check_int, check_real
 from .kernels import packing as _pk
 
 __all__ = [
@@ -602,19 +602,21 @@ class FrictionalJammingResult:
     Units: lengths in small-particle diameters d, masses in the small particle's mass m,
     stiffness in k_n, time in ``tau = sqrt(m / k_n)``; pressures reduced as
     ``p d^(dim-2) / k_n`` (3D: ``p d / k_n``, about the relative overlap of a contact).
+    Hertz contacts: stiffness in E* (``k_n = E* d``), pressures ``p d^(dim-3) / E*``.
 
     Attributes:
         phi_j: jamming packing fraction, the intercept of the least-squares line
-            ``phi = phi_j + p / modulus`` through the equilibrated states (with one
-            state, its packing fraction).
+            ``phi = phi_j + p / modulus`` (Hertz: ``p^(2/3) / modulus``) through the
+            equilibrated states (with one state, its packing fraction).
         phi_j_err: standard error of that intercept (nan with fewer than three states).
-        modulus: ``dp/dphi`` of that line (reduced pressure per unit packing fraction).
+        modulus: ``dp/dphi`` of that line (Hertz: ``d(p^(2/3))/dphi``).
         friction: Coulomb friction coefficient mu.
         pressures: (k,) measured reduced pressure of each equilibrated state (ascending).
         fractions: (k,) their packing fractions.
         z: (k,) their mean contact numbers with rattlers removed.
-        z_j: contact number at jamming, the intercept of ``z = z_j + b sqrt(p)`` (least
-            squares; nan with one state): 2 dim (isostatic) without friction.
+        z_j: contact number at jamming, the intercept of ``z = z_j + b sqrt(p)`` (Hertz:
+            ``b p^(1/3)``; least squares; nan with one state): 2 dim (isostatic) without
+            friction.
         n_rattlers: (k,) their rattler counts.
         min_contacts: the rattler rule used for ``z``: fewer than ``min_contacts`` contacts,
             removed recursively (2 with friction, dim + 1 without; see
@@ -633,6 +635,8 @@ class FrictionalJammingResult:
         damping: background viscous damping rate, 1 / tau.
         dt: time step, tau.
         steps: DEM steps taken.
+        contact_model: ``"linear"`` or ``"hertz"``.
+        boundary: ``"isotropic"`` or ``"stress"`` (see :func:`frictional_jamming_point`).
     """
 
     phi_j: float
@@ -656,6 +660,8 @@ class FrictionalJammingResult:
     damping: float
     dt: float
     steps: int
+    contact_model: str = "linear"
+    boundary: str = "isotropic"
 
 
 def bond_order_q6(positions, pairs, box) -> float:
@@ -685,12 +691,14 @@ def bond_order_q6(positions, pairs, box) -> float:
 
 def frictional_jamming_point(
         n: int, dim: int = 3, friction: float = 0.3, seed: int = 0,
-        pressures: Sequence[float] = (1e-3, 2e-3, 4e-3), inertial_number: float = 1e-3,
+        pressures: Sequence[float] | None = None, inertial_number: float = 1e-3,
         phi_start: float = 0.45, size_ratio: float = 1.0, fraction_small: float = 0.5,
         restitution: float = 1e-4, damping: float = 0.02, dt_fraction: float = 0.04,
         pressure_tol: float = 0.01, energy_tol: float = 1e-8, force_tol: float = 1e-3,
         max_steps: int = 20_000_000, progress: bool = False,
-        tangential_ratio: float = 2.0 / 7.0) -> FrictionalJammingResult:
+        tangential_ratio: float | None = None, contact_model: str = "linear",
+        poisson_ratio: float = 0.3, angular_damping: float | None = None,
+        boundary: str = "isotropic") -> FrictionalJammingResult:
     """Jamming packing fraction of frictional soft spheres by pressure-controlled
     compression of a granular gas (DEM with Coulomb friction and tangential history).
 
@@ -709,18 +717,29 @@ def frictional_jamming_point(
     (Soft Matter 6, 2918, 2010) does; ``phi(p)``, linear in p for linear contacts, is
     extrapolated to ``p -> 0``.
 
-    Contacts: linear spring-dashpot, ``k_n = 1``, ``k_t = 2/7 k_n``, damping of both set by
-    ``restitution`` (default 1e-4, damping ratio 0.95; Agnolin & Roux use 0.98), Coulomb
-    cap ``friction |F_n|``; background damping ``damping`` (1/tau) on velocities. Masses
+    Contacts (``contact_model``): ``"linear"`` spring-dashpot, ``k_n = 1``, ``k_t = 2/7 k_n``
+    (``tangential_ratio``), damping of both set by ``restitution`` (default 1e-4, damping
+    ratio 0.95; Agnolin & Roux use 0.98); or ``"hertz"``, Hertz-Mindlin as Agnolin & Roux
+    use it: ``F_n = 4/3 E* sqrt(R* delta) delta`` with ``E* = 1``, Mindlin's tangential
+    stiffness ``8 G* sqrt(R* delta)`` (``k_t / k_n = 2 (1 - nu) / (2 - nu)``, 0.82 for
+    ``poisson_ratio`` 0.3), Tsuji damping from ``restitution``. Both have the Coulomb cap
+    ``friction |F_n|`` and background damping ``damping`` (1/tau) on velocities. Masses
     stay fixed while the radii grow (the box shrinks in units of d). ``friction=0`` runs the
     same path frictionless: the cross-check against O'Hern et al. (2003).
+
+    Hertz contacts reduce pressures as ``p d^(dim-3) / E*`` (A&R's stiffness level is
+    ``kappa = (2 / p)^(2/3)``); overlaps grow as ``p^(2/3)``, so ``phi`` is fitted against
+    ``p^(2/3)`` and ``z`` against ``p^(1/3)``.
 
     Args:
         n: number of particles (>= 16).
         dim: 2 (spheres moving in a plane; use a bidisperse ``size_ratio``) or 3.
         friction: mu >= 0.
         seed: seed of the initial gas (and the size order).
-        pressures: target reduced pressures ``p d^(dim-2) / k_n``, each in (0, 0.05).
+        pressures: target reduced pressures, each in (0, 0.05): ``p d^(dim-2) / k_n``
+            (default 1e-3, 2e-3, 4e-3) or, for Hertz, ``p d^(dim-3) / E*`` (default
+            6.25e-5, 1.25e-4, 2.5e-4: kappa = 400-1000, overlaps about those of the linear
+            default).
         inertial_number: I of the compression at each target, in (0, 0.1].
         phi_start: packing fraction of the initial gas, in [0.05, 0.55] (3D) or
             [0.05, 0.75] (2D).
@@ -728,12 +747,26 @@ def frictional_jamming_point(
         restitution: normal restitution in (0, 1].
         damping: background damping rate, 1/tau (>= 0).
         dt_fraction: time step as a fraction of the binary contact time
-            ``pi sqrt(m / (2 k_n))``, in (0, 0.2].
+            ``pi sqrt(m / (2 k_n))`` (Hertz: of the stiffest contact expected at the
+            largest target), in (0, 0.2]; times ``sqrt((2/7) / (k_t / k_n))`` where
+            ``k_t / k_n > 2/7``.
         pressure_tol, energy_tol, force_tol: the static-state criteria above.
         max_steps: budget of DEM steps.
         progress: show a tqdm progress bar.
-        tangential_ratio: ``k_t / k_n``, in (0, 1] (default 2/7, Silbert et al. 2001;
-            Mindlin's ratio ``2 (1 - nu) / (2 - nu)`` is 0.82 for nu = 0.3).
+        tangential_ratio: linear ``k_t / k_n``, in (0, 1] (default 2/7, Silbert et al.
+            2001; Mindlin's ratio ``2 (1 - nu) / (2 - nu)`` is 0.82 for nu = 0.3). Hertz
+            contacts take Mindlin's ratio from ``poisson_ratio`` instead.
+        contact_model: ``"linear"`` or ``"hertz"`` (Hertz-Mindlin).
+        poisson_ratio: nu of the Hertz-Mindlin contacts, in [0, 0.5).
+        angular_damping: background damping rate of the angular velocities, 1/tau (>= 0;
+            default ``damping``). Without it a particle held by two contacts can spin
+            about their chord for ever (no contact resists that spin), and its kinetic
+            energy never meets ``energy_tol``.
+        boundary: ``"isotropic"`` (isotropic strain: the box keeps its shape) or
+            ``"stress"``: each periodic box length also adjusts, at constant volume, until
+            every normal stress ``sigma_aa`` equals the pressure (a stress-controlled cell,
+            as Agnolin & Roux's); a static state then also needs every ``sigma_aa`` within
+            ``pressure_tol`` of the target.
 
     Raises:
         PackingError: when the budget ends before every target is a static state.
@@ -745,6 +778,10 @@ def frictional_jamming_point(
     dim = check_int("dim", dim, 2, 3)
     friction = check_real("friction", friction, 0.0, None)
     seed = check_int("seed", seed, 0, None)
+    contact_model = check_choice("contact_model", contact_model, ("linear", "hertz"))
+    hertz = contact_model == "hertz"
+    if pressures is None:
+        pressures = (6.25e-5, 1.25e-4, 2.5e-4) if hertz else (1e-3, 2e-3, 4e-3)
     targets = np.asarray(pressures, dtype=np.float64).reshape(-1)
     if targets.size == 0:
         raise ValueError("pressures must hold at least one target pressure")
@@ -762,7 +799,16 @@ def frictional_jamming_point(
     energy_tol = check_real("energy_tol", energy_tol, 0.0, None, lo_open=True)
     force_tol = check_real("force_tol", force_tol, 0.0, 1.0, lo_open=True)
     max_steps = check_int("max_steps", max_steps, 1, None)
+    if tangential_ratio is None:
+        tangential_ratio = 2.0 / 7.0
+    elif hertz:
+        raise ValueError(f"tangential_ratio={tangential_ratio!r} is for linear contacts; "
+                         "Hertz-Mindlin contacts take k_t / k_n from poisson_ratio")
     tangential_ratio = check_real("tangential_ratio", tangential_ratio, 0.0, 1.0, lo_open=True)
+    poisson_ratio = check_real("poisson_ratio", poisson_ratio, 0.0, 0.5, hi_open=True)
+    angular_damping = damping if angular_damping is None else \
+        check_real("angular_damping", angular_damping, 0.0, None)
+    stress = check_choice("boundary", boundary, ("isotropic", "stress")) == "stress"
 
     rng = np.random.default_rng(seed)
     r0 = Bidisperse(0.5, size_ratio, fraction_small)(rng, n)
@@ -780,12 +826,27 @@ def frictional_jamming_point(
 
     le = math.log(restitution)
     zeta = -le / math.sqrt(math.pi**2 + le**2)
-    kt = tangential_ratio
-    contact = ContactModel(stiffness=1.0, restitution=restitution, friction=friction,
-                           tangential_stiffness=kt, limit_damping=True,
-                           tangential_damping_rate=2.0 * zeta * math.sqrt(kt / 0.5))
-    dt = dt_fraction * math.pi * math.sqrt(0.5)
-    world = World(dim=dim, dt=dt, contact=contact, periodic=[(0.0, length)] * dim)
+    if hertz:
+        # E* = 1; the time step resolves the stiffest contact expected at the largest
+        # target (mean force ~ p d^2, the strongest ~ 5x; R* = d / 4, m* = m / 2)
+        contact = ContactModel(model="hertz", restitution=restitution, friction=friction,
+                               youngs_modulus=2.0 * (1.0 - poisson_ratio**2),
+                               poisson_ratio=poisson_ratio, limit_damping=True)
+        k_max = 2.0 * math.sqrt(0.25 * (7.5 * float(targets.max())) ** (2.0 / 3.0))
+        ratio = 2.0 * (1.0 - poisson_ratio) / (2.0 - poisson_ratio)
+    else:
+        kt = tangential_ratio
+        contact = ContactModel(stiffness=1.0, restitution=restitution, friction=friction,
+                               tangential_stiffness=kt, limit_damping=True,
+                               tangential_damping_rate=2.0 * zeta * math.sqrt(kt / 0.5))
+        k_max, ratio = 1.0, kt
+    # the tangential dashpot (c_t ~ sqrt(k_t)) acts on the stiff tangential-rotational
+    # mode, and an explicit step is stable only for dt below ~2 / (its damping rate): keep
+    # the margin of k_t = 2/7 k_n for stiffer springs (at 0.8 and dt_fraction 0.04 a
+    # packing never settles: measured, N = 64, mu = 0.5)
+    dt = dt_fraction * math.pi * math.sqrt(0.5 / k_max) * min(1.0, math.sqrt(2.0 / 7.0 / ratio))
+    world = World(dim=dim, dt=dt, contact=contact, periodic=[(0.0, length)] * dim,
+                  dt_safety=1.0)
     # density: the small particle's mass is 1 (World masses are spheres in 2D too)
     idx = world.add_particles(gas.positions, r0, density=1.0 / ((4.0 / 3.0) * math.pi / 8.0))
     world.damping_rate = damping
@@ -794,59 +855,88 @@ def frictional_jamming_point(
     vol = length**dim
     mc = dim + 1 if friction == 0.0 else 2
 
+    def unit(s: float) -> float:  # World pressure per reduced pressure (k_n = E* = 1)
+        return s ** ((3 if hertz else 2) - dim)
+
     def state(s: float):
+        """Contacts, reduced pressure and reduced normal stresses sigma_aa (dim,)."""
         c = world.contacts()
         rad = r0 * s
         pr, fn = c.pairs, c.normal_forces
         arm = rad[pr[:, 0]] + rad[pr[:, 1]] - c.overlaps
-        p = float((fn * arm).sum()) / (dim * vol) * s ** (dim - 2)
-        return c, p
+        p = float((fn * arm).sum()) / (dim * vol) / unit(s)
+        if not stress:
+            return c, p, None
+        nrm = c.normals[:, :dim]
+        force = fn[:, None] * nrm + c.tangential_forces[:, :dim]  # on j
+        return c, p, (arm[:, None] * nrm * force).sum(axis=0) / vol / unit(s)
 
-    def static(c, p_red: float, s: float) -> tuple[bool, np.ndarray]:
+    def static(c, p_red: float, s: float) -> tuple[bool, np.ndarray, str]:
+        """Whether the state is static, the non-rattlers, and each criterion's residual
+        as a multiple of its tolerance (<= 1 passes)."""
         keep = remove_rattlers(c.pairs, n, dim, min_contacts=mc)
         if not keep.any() or len(c.normal_forces) == 0:
-            return False, keep
+            return False, keep, "no force-carrying contacts"
         fmean = float(c.normal_forces.mean())
         v = world.velocities[keep]
         w = world.angular_velocities[keep]
         w2 = w**2 if dim == 2 else (w**2).sum(axis=1)
         ke = 0.5 * float((mass[keep] * (v**2).sum(axis=1)).sum()
                          + (inertia[keep] * s**2 * w2).sum()) / int(keep.sum())
-        if ke > energy_tol * p_red * s**2:  # p d^dim in World units: p_red s^2 (k_n = 1)
-            return False, keep
+        ke_r = ke / (energy_tol * p_red * unit(s) * s**dim)  # p d^dim in World units
         fmax = float(np.linalg.norm(world.forces[keep], axis=1).max())
         tq = world.torques[keep]
         tmax = float(np.abs(tq).max() if dim == 2 else np.linalg.norm(tq, axis=1).max())
-        return fmax <= force_tol * fmean and tmax <= force_tol * fmean * 0.5 * s, keep
+        f_r = fmax / (force_tol * fmean)
+        t_r = tmax / (force_tol * fmean * 0.5 * s)
+        info = (f"residuals in units of their tolerances: kinetic energy {ke_r:.3g}, "
+                f"net force {f_r:.3g}, net torque {t_r:.3g}")
+        return max(ke_r, f_r, t_r) <= 1.0, keep, info
 
     bar = _progress(progress, f"frictional jamming n={n} d={dim} mu={friction:g}")
     if bar is not None:
         bar.unit = "step"
     s, steps = 1.0, 0
     recs: list[tuple[float, float, float, int]] = []
+    info = ""
     for pt in targets:
         rate_max = inertial_number * math.sqrt(pt)
-        # chunk: one radius update changes overlaps by <= 5 % of the target's
-        chunk = int(min(100, max(5, 0.05 * math.sqrt(pt) / (inertial_number * dt))))
+        # chunk: one radius update changes overlaps by <= 5 % of the target's (mean
+        # overlap ~ p d (linear) or (1.5 p)^(2/3) d (Hertz))
+        overlap = (1.5 * pt) ** (2.0 / 3.0) if hertz else pt
+        chunk = int(min(100, max(5, 0.05 * overlap / (rate_max * dt))))
         while True:
-            c, p = state(s)
+            c, p, sig = state(s)
             err = 1.0 - p / pt
-            if abs(err) <= pressure_tol:
-                ok, keep = static(c, p, s)
+            dev = float(np.abs(sig - p).max()) / pt if stress else 0.0
+            if abs(err) <= pressure_tol and dev <= pressure_tol:
+                ok, keep, info = static(c, p, s)
                 if ok:
                     break
+            else:
+                info = (f"pressure {100 * abs(err):.3g} % off its target, normal stresses "
+                        f"{100 * dev:.3g} % apart, pressure_tol {100 * pressure_tol:g} %"
+                        if stress else f"pressure {100 * abs(err):.3g} % off its target, "
+                        f"pressure_tol {100 * pressure_tol:g} %")
             if steps >= max_steps:
                 if bar is not None:
                     bar.close()
                 raise PackingError(
                     f"no static state at p={pt:g} within max_steps={max_steps} (now "
-                    f"p={p:.4g}, phi={float(_ball_volume(r0 * s, dim).sum()) / vol:.5f})")
+                    f"p={p:.4g}, phi={float(_ball_volume(r0 * s, dim).sum()) / vol:.5f}; "
+                    f"{info})")
             # decompress 10x slower: the servo lags the packing's response, and an
             # overshoot while unloading would unjam it
             s *= math.exp(rate_max * (min(1.0, err) if err > 0.0 else 0.1 * max(-1.0, err))
                           * chunk * dt)
             world.set_radii(idx, r0 * s, keep_mass=True)
+            if stress:  # stretch the axes that carry more than the mean, at constant volume
+                e = rate_max * chunk * dt * np.clip((sig - p) / pt, -1.0, 1.0)
+                world.scale_box(np.exp(e - e.mean()))
             world.step(chunk)
+            if angular_damping > 0.0:
+                world.set_angular_velocities(idx, world.angular_velocities
+                                             * math.exp(-angular_damping * chunk * dt))
             steps += chunk
             if bar is not None and steps % (200 * chunk) < chunk:
                 bar.update(200 * chunk)
@@ -857,22 +947,25 @@ def frictional_jamming_point(
         recs.append((p, phi, 2.0 * int(live.sum()) / n_keep, n - n_keep))
     if bar is not None:
         bar.close()
-    x = np.mod(world.positions, length)  # the lowest pressure's state
-    x = np.where(x >= length, x - length, x) / s
-    box, pairs = np.full(dim, length / s), c.pairs.copy()
+    lengths = world.box_lengths
+    x = np.mod(world.positions, lengths)  # the lowest pressure's state
+    x = np.where(x >= lengths, x - lengths, x) / s
+    box, pairs = lengths / s, c.pairs.copy()
     recs.reverse()
     pr = np.array([r[0] for r in recs])
     ph = np.array([r[1] for r in recs])
+    px = pr ** (2.0 / 3.0) if hertz else pr  # phi - phi_J is linear in the overlaps
     if len(recs) >= 3:
-        coef, cov = np.polyfit(pr, ph, 1, cov=True)
+        coef, cov = np.polyfit(px, ph, 1, cov=True)
         phi_j, err_j, slope = float(coef[1]), float(math.sqrt(cov[1, 1])), float(coef[0])
     elif len(recs) == 2:
-        slope = float((ph[1] - ph[0]) / (pr[1] - pr[0]))
-        phi_j, err_j = float(ph[0] - slope * pr[0]), math.nan
+        slope = float((ph[1] - ph[0]) / (px[1] - px[0]))
+        phi_j, err_j = float(ph[0] - slope * px[0]), math.nan
     else:
         phi_j, err_j, slope = float(ph[0]), math.nan, math.nan
     zs = np.array([r[2] for r in recs])
-    z_j = float(np.polyfit(np.sqrt(pr), zs, 1)[1]) if len(recs) >= 2 else math.nan
+    zx = px ** 0.5  # z - z_J ~ (phi - phi_J)^(1/2)
+    z_j = float(np.polyfit(zx, zs, 1)[1]) if len(recs) >= 2 else math.nan
     q6 = bond_order_q6(x, pairs, box) if dim == 3 else math.nan
     return FrictionalJammingResult(
         phi_j=phi_j, phi_j_err=err_j, modulus=1.0 / slope if slope else math.nan,
@@ -882,7 +975,7 @@ def frictional_jamming_point(
         min_contacts=mc, q6=float(q6), positions=_readonly(x), radii=_readonly(r0),
         box=_readonly(box), contacts=_readonly(pairs), inertial_number=inertial_number,
         phi_start=phi_start, restitution=restitution, damping=damping, dt=dt,
-        steps=int(steps))
+        steps=int(steps), contact_model=contact_model, boundary=boundary)
 
 
 # ---------------------------------------------------------------------------- packing

@@ -878,6 +878,35 @@ class World:
         self._need_rebuild = True
         self._have_forces = False
 
+    @property
+    def box_lengths(self) -> np.ndarray:
+        """Length of the periodic box along each axis, m (0 where an axis is not
+        periodic); shape (dim,)."""
+        return _readonly(self._period[: self._dim].copy())
+
+    def scale_box(self, factors) -> None:
+        """Deform the periodic box affinely: along each axis ``a`` its length and every
+        particle's coordinate about the box's lower corner scale by ``factors[a]``.
+
+        For stress-controlled (e.g. triaxial) compression. Non-periodic axes need a factor
+        of 1. Velocities and contact histories stay; the neighbour list is rebuilt and
+        ``dt`` rechecked at the next step.
+        """
+        f = as_vector("factors", factors, self._dim)
+        for a in range(self._dim):
+            if not (math.isfinite(f[a]) and f[a] > 0.0):
+                raise ValueError(f"factors[{a}]={float(f[a])!r} is outside the valid range "
+                                 "(0, inf)")
+            if self._period[a] == 0.0 and f[a] != 1.0:
+                raise ValueError(f"factors[{a}]={float(f[a])!r}: axis {a} is not periodic, "
+                                 "its factor must be 1")
+        lo = self._box_lo[: self._dim]
+        self._x[:, : self._dim] = lo + (self._x[:, : self._dim] - lo) * f
+        self._period[: self._dim] *= f
+        self._need_rebuild = True
+        self._have_forces = False
+        self._dt_checked = False
+
     def set_velocities(self, idx, velocities) -> None:
         """Set the velocities (m/s) of particles ``idx``."""
         k = self._index(idx)

@@ -668,3 +668,29 @@ def test_disc_on_incline(theta_deg, mu):
     a_ref = 2.0 / 3.0 * G * math.sin(th) if rolls else G * (math.sin(th) - mu * math.cos(th))
     name = f"disc on incline 2D theta={theta_deg} mu={mu} ({'rolling' if rolls else 'sliding'})"
     assert _record(name, "acceleration (m/s^2)", a_ref, a) <= 0.005
+
+
+@pytest.mark.parametrize("model", ["linear", "hertz"])
+def test_no_resistance_to_spin_about_the_line_of_centres(model):
+    # Cundall-Strack contacts resist sliding and (optionally) rolling, not twisting: a
+    # sphere squeezed between two others keeps spinning about the line through their
+    # centres, without torque. (This is why frictional_jamming_point damps rotations: a
+    # two-contact particle's spin about its chord never decays otherwise.) A spin about a
+    # perpendicular axis shears both contacts, and their springs turn it round.
+    contact = jamgym.ContactModel(model=model, stiffness=1e4, youngs_modulus=1e7,
+                                  restitution=0.5, friction=0.5)
+    x = np.array([[0.0, 0.0, 0.0], [0.0198, 0.0, 0.0], [0.0396, 0.0, 0.0]])
+    spins = {}
+    for axis in (0, 1):
+        w = jamgym.World(dim=3, dt=1e-6, contact=contact)
+        w.add_particles(x, 0.01, density=2500.0, fixed=[True, False, True])
+        omega = np.zeros(3)
+        omega[axis] = 10.0
+        w.set_angular_velocities([1], omega[None, :])
+        w.step(2000)
+        spins[axis] = w.angular_velocities[1].copy()
+        if axis == 0:
+            assert np.abs(w.torques[1]).max() < 1e-15
+            assert len(w.contacts().pairs) == 2
+    assert spins[0] == pytest.approx([10.0, 0.0, 0.0], abs=1e-12)
+    assert abs(spins[1][1] - 10.0) > 1.0

@@ -454,6 +454,61 @@ def test_frictional_jamming_point_argument_validation():
         frictional_jamming_point(20)
     with pytest.raises(PackingError, match="no static state at p=0.001 within max_steps=50"):
         frictional_jamming_point(64, pressures=(1e-3,), max_steps=50)
+    with pytest.raises(ValueError, match="contact_model='hooke' is not one of 'linear', "
+                                         "'hertz'"):
+        frictional_jamming_point(64, contact_model="hooke")
+    with pytest.raises(ValueError, match=r"tangential_ratio=0.8 is for linear contacts"):
+        frictional_jamming_point(64, contact_model="hertz", tangential_ratio=0.8)
+    with pytest.raises(ValueError, match=r"poisson_ratio=0.5 is outside the valid range"):
+        frictional_jamming_point(64, contact_model="hertz", poisson_ratio=0.5)
+    with pytest.raises(ValueError, match=r"angular_damping=-1.0 is outside the valid range"):
+        frictional_jamming_point(64, angular_damping=-1.0)
+
+
+def test_frictional_jamming_point_budget_error_names_the_failing_criterion():
+    # a compression cut short says which static-state criterion fails, and by how much
+    with pytest.raises(PackingError, match=r"pressure [0-9.]+ % off its target, "
+                                           r"pressure_tol 1 %"):
+        frictional_jamming_point(64, friction=0.5, seed=1, pressures=(4e-3,), max_steps=13_000)
+
+
+def test_frictional_jamming_point_settles_with_stiff_tangential_springs():
+    # k_t = 0.8 k_n (Mindlin's ratio). At the time step of k_t = 2/7 k_n the tangential
+    # dashpot makes the tangential-rotational mode unstable: this packing never settled
+    # (1e6 steps, residual kinetic energy 6e4 x its tolerance, phi 0.643 at mu = 0.5). The
+    # step shrinks by sqrt((2/7) / 0.8), and the packing settles in ~1.6e5 steps.
+    ref = frictional_jamming_point(64, friction=0.5, seed=1, pressures=(2e-3, 4e-3))
+    res = frictional_jamming_point(64, friction=0.5, seed=1, pressures=(2e-3, 4e-3),
+                                   tangential_ratio=0.8, max_steps=1_000_000)
+    assert res.dt == pytest.approx(ref.dt * math.sqrt(2.0 / 7.0 / 0.8), rel=1e-12)
+    assert 0.5 < res.phi_j < 0.6 and np.allclose(res.pressures, [2e-3, 4e-3], rtol=0.011)
+
+
+def test_frictional_jamming_point_stress_controlled_cell():
+    # the box lengths relax the normal stresses to the pressure at constant volume: the box
+    # is no longer cubic, and phi is still the particle volume over the box volume
+    iso = frictional_jamming_point(64, friction=0.5, seed=1, pressures=(2e-3, 4e-3))
+    res = frictional_jamming_point(64, friction=0.5, seed=1, pressures=(2e-3, 4e-3),
+                                   boundary="stress")
+    assert res.boundary == "stress" and iso.boundary == "isotropic"
+    assert np.ptp(res.box) > 1e-4 * res.box.mean() and np.ptp(iso.box) == 0.0
+    assert (4 / 3 * math.pi * res.radii**3).sum() / res.box.prod() == pytest.approx(
+        res.fractions[0], rel=1e-9)
+    assert 0.5 < res.phi_j < 0.6
+    with pytest.raises(ValueError, match="boundary='walls' is not one of"):
+        frictional_jamming_point(64, boundary="walls")
+
+
+def test_frictional_jamming_point_hertz_small_contract():
+    # Hertz-Mindlin: pressures reduced by E*, phi fitted against p^(2/3).
+    res = frictional_jamming_point(64, friction=0.5, seed=1, contact_model="hertz",
+                                   max_steps=1_000_000)
+    assert res.contact_model == "hertz" and res.min_contacts == 2
+    assert np.allclose(res.pressures, [6.25e-5, 1.25e-4, 2.5e-4], rtol=0.011)
+    assert np.all(np.diff(res.fractions) > 0)
+    coef = np.polyfit(res.pressures ** (2.0 / 3.0), res.fractions, 1)
+    assert res.phi_j == pytest.approx(coef[1], abs=1e-12)
+    assert 0.5 < res.phi_j < 0.6
 
 
 def test_frictional_jamming_point_2d_frictionless_path():
@@ -463,9 +518,11 @@ def test_frictional_jamming_point_2d_frictionless_path():
 
 
 # Frictional jamming (DEM, the same code path for mu = 0 and mu = 0.3). Measured with this
-# protocol (N = 500, seeds 0-3, mean +- std): I = 1e-3: mu = 0: 0.6369 +- 0.0017,
-# mu = 0.3: 0.5706 +- 0.0013; I = 5e-4: 0.6358 +- 0.0029 and 0.5709 +- 0.0028;
-# N = 1000 (2 seeds): 0.6387 and 0.5745. See README "Packing and the jamming point".
+# protocol (N = 500, seeds 0-3, mean +- std), rotations damped as well: I = 1e-3: mu = 0:
+# 0.6364 +- 0.0014, mu = 0.3: 0.5710 +- 0.0032 (Hertz-Mindlin: 0.5714 +- 0.0025). Before
+# the rotational damping: 0.6369 +- 0.0017 and 0.5706 +- 0.0013; I = 5e-4: 0.6358 +- 0.0029
+# and 0.5709 +- 0.0028; N = 1000 (2 seeds): 0.6387 and 0.5745. See README "Packing and the
+# jamming point".
 N_FRICT, SEEDS_FRICT = 500, 3
 
 
@@ -507,3 +564,18 @@ def test_frictional_jamming_point_mu_03(frictional_runs):
     # halving the inertial number changes phi_J by less than the 0.01 tolerance
     slow = frictional_jamming_point(N_FRICT, friction=0.3, seed=0, inertial_number=5e-4)
     assert abs(slow.phi_j - res[0].phi_j) < 0.01
+
+
+@pytest.mark.slow
+def test_frictional_protocol_hertz_mindlin(frictional_runs):
+    # Agnolin & Roux's contact law: Hertz-Mindlin, k_t / k_n = 0.82 (nu = 0.3). The jamming
+    # point does not depend on the contact law: without friction the protocol finds
+    # O'Hern's 0.639 (measured 0.6372, seed 0), and with mu = 0.3 the Hookean value within
+    # 0.01 (0.5679 against 0.5671, seed 0; seeds 0-3: 0.5714 +- 0.0025 against
+    # 0.5710 +- 0.0032). So the contact law does not explain the gap to A&R's 0.593.
+    hz0 = frictional_jamming_point(N_FRICT, friction=0.0, seed=0, contact_model="hertz")
+    assert abs(hz0.phi_j - 0.639) < 0.005 and abs(hz0.z_j - 6.0) < 0.15
+    assert hz0.contact_model == "hertz" and hz0.q6 < 0.1
+    hz = frictional_jamming_point(N_FRICT, friction=0.3, seed=0, contact_model="hertz")
+    assert abs(hz.phi_j - frictional_runs[0.3][0].phi_j) < 0.01
+    assert 4.2 < hz.z_j < 4.8 and hz.q6 < 0.1

@@ -618,3 +618,26 @@ def test_moving_walls():
     t = World(dim=2)
     t.add_wall((0, 0), (3.0, 4.0))
     np.testing.assert_allclose(t.walls[1][0], [0.6, 0.8])
+
+
+def test_scale_box_deforms_the_periodic_box_affinely():
+    # two spheres (r = 0.5) 1.8 apart in a periodic x-length of 8: no contact (the images
+    # are 6.2 apart). Halving the x-length maps them to 0.9 apart in a box of 4: they
+    # overlap by 0.1, and their images (3.1 apart) still do not touch
+    w = World(dim=3, dt=1e-3, contact=ContactModel(stiffness=1.0, friction=0.3),
+              periodic=[(-1.0, 7.0), (0.0, 6.0), None])
+    w.add_particles(np.array([[0.0, 3.0, 0.0], [1.8, 3.0, 0.0]]), 0.5, density=1.0)
+    w.step(1)
+    assert len(w.contacts().pairs) == 0
+    assert w.box_lengths.tolist() == [8.0, 6.0, 0.0]
+    w.scale_box([0.5, 1.0, 1.0])
+    assert w.box_lengths.tolist() == [4.0, 6.0, 0.0]
+    # coordinates scale about the box's lower corner (x = -1)
+    assert np.allclose(w.positions[:, 0], [-0.5, 0.4])
+    w.step(1)
+    c = w.contacts()
+    assert len(c.pairs) == 1 and c.overlaps[0] == pytest.approx(0.1, abs=1e-3)
+    with pytest.raises(ValueError, match=r"factors\[2\]=2.0: axis 2 is not periodic"):
+        w.scale_box([1.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match=r"factors\[0\]=0.0 is outside the valid range"):
+        w.scale_box([0.0, 1.0, 1.0])
