@@ -41,8 +41,10 @@ def clipped_gaussian_mean(mean: Any, std: Any, low: Any, high: Any) -> np.ndarra
     The deterministic action of a policy whose Gaussian samples are clipped: the action
     the sampled policy applies on average, which ``clip(mean)`` is not once the mean sits
     near a bound (where the clip removes one side of the noise)."""
-    m, sd, lo, hi = (np.atleast_1d(x).astype(np.float64) for x in np.broadcast_arrays(
-        *(np.asarray(x, dtype=np.float64) for x in (mean, std, low, high))))
+    args = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64)
+                                 for x in (mean, std, low, high)))
+    shape = args[0].shape
+    m, sd, lo, hi = (np.atleast_1d(x).astype(np.float64) for x in args)
     out = np.clip(m, lo, hi)
     pos = sd > 0
     if np.any(pos):
@@ -52,7 +54,7 @@ def clipped_gaussian_mean(mean: Any, std: Any, low: Any, high: Any) -> np.ndarra
         pdf_a, pdf_b = (np.exp(-0.5 * x * x) / math.sqrt(2.0 * math.pi) for x in (a, b))
         e = lo * cdf_a + hi * (1.0 - cdf_b) + m * (cdf_b - cdf_a) + sd * (pdf_a - pdf_b)
         out[pos] = np.clip(e, lo, hi)
-    return out.reshape(np.shape(np.broadcast(*(np.asarray(x) for x in (mean, std, low, high)))))
+    return out.reshape(shape)
 
 
 def residual_action(base: np.ndarray, residual: np.ndarray, scale: np.ndarray,

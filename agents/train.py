@@ -70,7 +70,8 @@ __all__ = ["train", "load_policy", "resolve_hyperparams", "PolicyPredictor", "Tr
 
 #: the default env id
 ENV_ID = "JamSegment-v0"
-#: the env ids that train (each with its section in agents/ppo.yaml; = envs.vector.ENV_IDS)
+#: the env ids that train (each with its section in agents/ppo.yaml); a copy of
+#: envs.vector.ENV_IDS (tested), so that importing this module loads no env
 ENV_IDS = ("JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0")
 #: evaluation episode ``i`` is reset with seed ``EVAL_SEED_BASE + i``
 EVAL_SEED_BASE = 10_000

@@ -634,7 +634,7 @@ class FrictionalJammingResult:
         restitution: normal coefficient of restitution of the contacts.
         damping: background viscous damping rate, 1 / tau.
         dt: time step, tau.
-        steps: DEM steps taken.
+        steps: DEM steps taken (the gas's equilibration included).
         contact_model: ``"linear"`` or ``"hertz"``.
         boundary: ``"isotropic"`` or ``"stress"`` (see :func:`frictional_jamming_point`).
     """
@@ -698,14 +698,17 @@ def frictional_jamming_point(
         max_steps: int = 20_000_000, progress: bool = False,
         tangential_ratio: float | None = None, contact_model: str = "linear",
         poisson_ratio: float = 0.3, angular_damping: float | None = None,
-        boundary: str = "isotropic") -> FrictionalJammingResult:
+        boundary: str = "isotropic", equilibrate: float = 20.0,
+        gas_overlap: float = 0.01) -> FrictionalJammingResult:
     """Jamming packing fraction of frictional soft spheres by pressure-controlled
     compression of a granular gas (DEM with Coulomb friction and tangential history).
 
     Protocol (Agnolin & Roux, PRE 76, 061302, 2007, procedure A; Makse, Johnson & Schwartz,
     PRL 84, 4160, 2000): ``n`` spheres (diameter 1, a fraction ``fraction_small`` by number,
     the rest ``size_ratio``) at random non-overlapping positions at ``phi_start`` in a
-    periodic box are compressed by growing all radii by one factor, i.e. isotropic strain
+    periodic box, equilibrated as an elastic, frictionless fluid (``equilibrate``; the
+    granular gas of Agnolin & Roux), are compressed by growing all radii by one factor,
+    i.e. isotropic strain
     at the rate ``rate = I sqrt(p_t) (1 - p / p_t)`` (reduced units; clipped to
     ``+-I sqrt(p_t)``), a servo on the contact virial pressure p that holds the inertial
     number at most ``inertial_number`` and stops at the target ``p_t``. A state counts as
@@ -751,7 +754,7 @@ def frictional_jamming_point(
             largest target), in (0, 0.2]; times ``sqrt((2/7) / (k_t / k_n))`` where
             ``k_t / k_n > 2/7``.
         pressure_tol, energy_tol, force_tol: the static-state criteria above.
-        max_steps: budget of DEM steps.
+        max_steps: budget of DEM steps (the equilibration included).
         progress: show a tqdm progress bar.
         tangential_ratio: linear ``k_t / k_n``, in (0, 1] (default 2/7, Silbert et al.
             2001; Mindlin's ratio ``2 (1 - nu) / (2 - nu)`` is 0.82 for nu = 0.3). Hertz
@@ -767,6 +770,17 @@ def frictional_jamming_point(
             every normal stress ``sigma_aa`` equals the pressure (a stress-controlled cell,
             as Agnolin & Roux's); a static state then also needs every ``sigma_aa`` within
             ``pressure_tol`` of the target.
+        equilibrate: length of the equilibration of the initial gas, in free-flight
+            diameters ``d / v_rms`` (>= 0; 0 compresses random_packing's positions as
+            they are). The gas runs elastic and frictionless, without background damping,
+            from Maxwellian velocities; then its velocities are zeroed and compression
+            starts. random_packing's positions are not an equilibrium fluid: relaxing the
+            random overlaps leaves a network of pairs at the clearance gap, and with
+            friction they lock as soon as they close (mu = 0.3, N = 500: phi_J
+            0.5710 +- 0.0032 from those positions, 0.5903 +- 0.0022 from the fluid).
+        gas_overlap: the gas's ``v_rms`` is the relative speed whose head-on collision
+            overlaps by ``gas_overlap d``: the smaller, the nearer the fluid is to hard
+            spheres at ``phi_start``; in (0, 0.1].
 
     Raises:
         PackingError: when the budget ends before every target is a static state.
@@ -809,6 +823,8 @@ def frictional_jamming_point(
     angular_damping = damping if angular_damping is None else \
         check_real("angular_damping", angular_damping, 0.0, None)
     stress = check_choice("boundary", boundary, ("isotropic", "stress")) == "stress"
+    equilibrate = check_real("equilibrate", equilibrate, 0.0, None)
+    gas_overlap = check_real("gas_overlap", gas_overlap, 0.0, 0.1, lo_open=True)
 
     rng = np.random.default_rng(seed)
     r0 = Bidisperse(0.5, size_ratio, fraction_small)(rng, n)
@@ -849,6 +865,21 @@ def frictional_jamming_point(
                   dt_safety=1.0)
     # density: the small particle's mass is 1 (World masses are spheres in 2D too)
     idx = world.add_particles(gas.positions, r0, density=1.0 / ((4.0 / 3.0) * math.pi / 8.0))
+    if equilibrate > 0.0:
+        # head-on at relative speed u, reduced mass 1/2: linear delta = u sqrt(m* / k_n);
+        # Hertz m* u^2 / 2 = 8/15 E* sqrt(R*) delta^(5/2), R* = 1/4
+        v_rms = (gas_overlap * math.sqrt(2.0) if not hertz
+                 else math.sqrt(16.0 / 15.0 * 0.5 * gas_overlap**2.5 / 0.5))
+        world.contact = contact.with_(friction=0.0, restitution=1.0,
+                                      tangential_damping_rate=0.0)
+        v = np.random.default_rng([seed, 1]).normal(0.0, v_rms / math.sqrt(dim), (n, dim))
+        world.set_velocities(idx, v - v.mean(axis=0))
+        eq_steps = int(math.ceil(equilibrate / v_rms / dt))
+        world.step(eq_steps)
+        world.contact = contact
+        world.set_velocities(idx, np.zeros((n, dim)))
+    else:
+        eq_steps = 0
     world.damping_rate = damping
     mass = world.masses.copy()
     inertia = 0.4 * mass * r0**2  # times s^2 as the radii grow
@@ -896,7 +927,7 @@ def frictional_jamming_point(
     bar = _progress(progress, f"frictional jamming n={n} d={dim} mu={friction:g}")
     if bar is not None:
         bar.unit = "step"
-    s, steps = 1.0, 0
+    s, steps = 1.0, eq_steps
     recs: list[tuple[float, float, float, int]] = []
     info = ""
     for pt in targets:

@@ -428,3 +428,12 @@ def main_help(command: str) -> str:
         main([command, "--help"])
     return buf.getvalue()
 
+
+
+def test_trainer_env_ids_match_the_vector_envs():
+    # agents.train keeps its own copy (it imports no env at module level, for a fast CLI)
+    import agents.train as tr
+    import envs.vector as vec
+
+    assert tr.ENV_IDS == vec.ENV_IDS
+    assert all(k in gym.registry for k in tr.ENV_IDS)

@@ -463,6 +463,10 @@ def test_frictional_jamming_point_argument_validation():
         frictional_jamming_point(64, contact_model="hertz", poisson_ratio=0.5)
     with pytest.raises(ValueError, match=r"angular_damping=-1.0 is outside the valid range"):
         frictional_jamming_point(64, angular_damping=-1.0)
+    with pytest.raises(ValueError, match=r"equilibrate=-1.0 is outside the valid range"):
+        frictional_jamming_point(64, equilibrate=-1.0)
+    with pytest.raises(ValueError, match=r"gas_overlap=0.2 is outside the valid range"):
+        frictional_jamming_point(64, gas_overlap=0.2)
 
 
 def test_frictional_jamming_point_budget_error_names_the_failing_criterion():
@@ -518,11 +522,10 @@ def test_frictional_jamming_point_2d_frictionless_path():
 
 
 # Frictional jamming (DEM, the same code path for mu = 0 and mu = 0.3). Measured with this
-# protocol (N = 500, seeds 0-3, mean +- std), rotations damped as well: I = 1e-3: mu = 0:
-# 0.6364 +- 0.0014, mu = 0.3: 0.5710 +- 0.0032 (Hertz-Mindlin: 0.5714 +- 0.0025). Before
-# the rotational damping: 0.6369 +- 0.0017 and 0.5706 +- 0.0013; I = 5e-4: 0.6358 +- 0.0029
-# and 0.5709 +- 0.0028; N = 1000 (2 seeds): 0.6387 and 0.5745. See README "Packing and the
-# jamming point".
+# protocol (N = 500, seeds 0-3, mean +- std; the gas equilibrated, rotations damped):
+# mu = 0: 0.6374 +- 0.0019, mu = 0.3: 0.5903 +- 0.0022. From random_packing's relaxed
+# positions (equilibrate=0): 0.6364 +- 0.0014 and 0.5710 +- 0.0032. See README "Packing and
+# the jamming point".
 N_FRICT, SEEDS_FRICT = 500, 3
 
 
@@ -548,31 +551,33 @@ def test_frictional_protocol_frictionless_matches_ohern(frictional_runs):
 
 @pytest.mark.slow
 def test_frictional_jamming_point_mu_03(frictional_runs):
-    # mu = 0.3, quasi-static limit of this protocol: 0.571 (rate-converged, below).
-    # Published: 0.593 (Agnolin & Roux 2007, pressure-controlled compression, Hertz-
-    # Mindlin); this Hookean DEM finds a looser packing at the same z_J ~ 4.5 (README).
-    # The issue's 0.593 +- 0.01 is NOT met (measured 0.571). Asserted against independent
-    # bounds only: between random loose packing, ~0.55 (Onoda & Liniger, PRL 64, 2727,
-    # 1990; the mu -> inf limit of Silbert 2010), and the frictionless value.
+    # mu = 0.3: Agnolin & Roux (2007) find 0.593 and z* ~ 4.5 by compressing a granular gas;
+    # the issue asks for 0.593 +- 0.01. Also asserted against independent bounds: above
+    # random loose packing, ~0.55 (Onoda & Liniger, PRL 64, 2727, 1990; the mu -> inf
+    # limit of Silbert 2010), and well below the frictionless value.
     res = frictional_runs[0.3]
     phis = np.array([r.phi_j for r in res])
-    assert 0.55 < phis.mean() < 0.60
-    assert phis.mean() < np.mean([r.phi_j for r in frictional_runs[0.0]]) - 0.05
+    assert abs(phis.mean() - 0.593) < 0.01
+    assert 0.55 < phis.mean() < np.mean([r.phi_j for r in frictional_runs[0.0]]) - 0.03
     for r in res:
         assert 4.2 < r.z_j < 4.8 and r.min_contacts == 2
         assert r.q6 < 0.1
     # halving the inertial number changes phi_J by less than the 0.01 tolerance
     slow = frictional_jamming_point(N_FRICT, friction=0.3, seed=0, inertial_number=5e-4)
     assert abs(slow.phi_j - res[0].phi_j) < 0.01
+    # random_packing's positions, compressed unequilibrated, jam looser: relaxing the
+    # random overlaps leaves pairs at the clearance gap, and friction locks them as soon
+    # as they close (measured 0.5671 against 0.5883, seed 0)
+    relaxed = frictional_jamming_point(N_FRICT, friction=0.3, seed=0, equilibrate=0.0)
+    assert relaxed.phi_j < res[0].phi_j - 0.01
 
 
 @pytest.mark.slow
 def test_frictional_protocol_hertz_mindlin(frictional_runs):
     # Agnolin & Roux's contact law: Hertz-Mindlin, k_t / k_n = 0.82 (nu = 0.3). The jamming
     # point does not depend on the contact law: without friction the protocol finds
-    # O'Hern's 0.639 (measured 0.6372, seed 0), and with mu = 0.3 the Hookean value within
-    # 0.01 (0.5679 against 0.5671, seed 0; seeds 0-3: 0.5714 +- 0.0025 against
-    # 0.5710 +- 0.0032). So the contact law does not explain the gap to A&R's 0.593.
+    # O'Hern's 0.639 (measured 0.6383, seed 0), and with mu = 0.3 the Hookean value within
+    # 0.01 (0.5854 against 0.5883, seed 0).
     hz0 = frictional_jamming_point(N_FRICT, friction=0.0, seed=0, contact_model="hertz")
     assert abs(hz0.phi_j - 0.639) < 0.005 and abs(hz0.z_j - 6.0) < 0.15
     assert hz0.contact_model == "hertz" and hz0.q6 < 0.1
