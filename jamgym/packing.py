@@ -726,7 +726,8 @@ def frictional_jamming_point(
     use it: ``F_n = 4/3 E* sqrt(R* delta) delta`` with ``E* = 1``, Mindlin's tangential
     stiffness ``8 G* sqrt(R* delta)`` (``k_t / k_n = 2 (1 - nu) / (2 - nu)``, 0.82 for
     ``poisson_ratio`` 0.3), Tsuji damping from ``restitution``. Both have the Coulomb cap
-    ``friction |F_n|`` and background damping ``damping`` (1/tau) on velocities. Masses
+    ``friction |F_n|`` and background damping ``damping`` (1/tau) on velocities
+    (``angular_damping`` on rotations). Masses
     stay fixed while the radii grow (the box shrinks in units of d). ``friction=0`` runs the
     same path frictionless: the cross-check against O'Hern et al. (2003).
 
