@@ -946,9 +946,8 @@ def frictional_jamming_point(
                 if ok:
                     break
             else:
-                info = (f"pressure {100 * abs(err):.3g} % off its target, normal stresses "
-                        f"{100 * dev:.3g} % apart, pressure_tol {100 * pressure_tol:g} %"
-                        if stress else f"pressure {100 * abs(err):.3g} % off its target, "
+                apart = f", normal stresses {100 * dev:.3g} % apart" if stress else ""
+                info = (f"pressure {100 * abs(err):.3g} % off its target{apart}, "
                         f"pressure_tol {100 * pressure_tol:g} %")
             if steps >= max_steps:
                 if bar is not None:

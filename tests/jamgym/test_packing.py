@@ -473,7 +473,8 @@ def test_frictional_jamming_point_budget_error_names_the_failing_criterion():
     # a compression cut short says which static-state criterion fails, and by how much
     with pytest.raises(PackingError, match=r"pressure [0-9.]+ % off its target, "
                                            r"pressure_tol 1 %"):
-        frictional_jamming_point(64, friction=0.5, seed=1, pressures=(4e-3,), max_steps=13_000)
+        frictional_jamming_point(64, friction=0.5, seed=1, pressures=(4e-3,), max_steps=13_000,
+                                 equilibrate=0.0)
 
 
 def test_frictional_jamming_point_settles_with_stiff_tangential_springs():
