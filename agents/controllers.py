@@ -50,6 +50,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from envs.jam_segment import VELOCITY_TIME
+from jamgym.detmath import cos, sin
 
 __all__ = ["CONTROLLERS", "PID_SETTLING_TIME", "PID_SETTLING_ERROR", "ControlSpec",
            "Controller", "PIDController", "BangBangController", "NeverJamController",
@@ -59,16 +60,18 @@ __all__ = ["CONTROLLERS", "PID_SETTLING_TIME", "PID_SETTLING_ERROR", "ControlSpe
 
 #: (target tip lateral offset / L, actuation fraction) of the default ``JamSegment-v0``:
 #: the settled vented start (no actuation) and its three targets (0.4, 0.6, 0.8 of 1.5 N),
-#: measured. Used when a controller is built from an observation layout alone.
+#: read off the shipped states (``envs/data``, the same on every machine). Used when a
+#: controller is built from an observation layout alone; a controller built from an env
+#: (single or vector, any arguments) calibrates from that env's own start and targets.
 DEFAULT_FEEDFORWARD: tuple[tuple[float, float], ...] = (
-    (-0.00483, 0.0), (0.05623, 0.4), (0.12006, 0.6), (0.2669, 0.8))
+    (-0.003593, 0.0), (0.062838, 0.4), (0.124964, 0.6), (0.240819, 0.8))
 
 #: (target tip lateral offset |(n1, n2)| / L, resultant tendon fraction) of the default
 #: ``JamSegment3D-v0``: the settled vented start (no actuation) and its three targets
-#: (0.4, 0.6, 0.8 of 4 N toward 30, 150 and 270 degrees), measured. Used when a 3D
-#: controller is built from an observation layout alone.
+#: (0.4, 0.6, 0.8 of 4 N toward 30, 150 and 270 degrees), read off the shipped states.
+#: Used when a 3D controller is built from an observation layout alone.
 DEFAULT_FEEDFORWARD_3D: tuple[tuple[float, float], ...] = (
-    (0.00136, 0.0), (0.14155, 0.4), (0.33989, 0.6), (0.49041, 0.8))
+    (0.001037, 0.0), (0.143184, 0.4), (0.345547, 0.6), (0.482151, 0.8))
 
 _REQUIRED = ("positions", "velocities", "vacuum", "target")
 
@@ -132,7 +135,7 @@ class ControlSpec:
             e = np.ones((1, 1))
         else:
             a = np.asarray(ang)
-            e = np.stack([np.cos(a), np.sin(a)], axis=1)
+            e = np.stack([cos(a), sin(a)], axis=1)
         e.setflags(write=False)
         object.__setattr__(self, "_directions", e)
 
@@ -183,9 +186,15 @@ class ControlSpec:
 
 
 def _single_env(env: Any) -> Any | None:
-    """The unwrapped single env behind ``env`` (a Gymnasium env, a Gymnasium sync vector env
-    or an SB3 ``DummyVecEnv``), or None."""
+    """The unwrapped first single env behind ``env`` (a Gymnasium env, a Gymnasium or native
+    vector env, an SB3 ``DummyVecEnv``, and any SB3 wrapper or adapter over them that keeps
+    its inner env as ``venv``: ``VecNormalize``, :class:`agents.sb3_vec.GymVecEnvAdapter`),
+    or None."""
     e = env
+    for _ in range(16):  # SB3 wrappers and adapters: the vector env they step
+        if getattr(e, "venv", None) is None or getattr(e, "venv", None) is e:
+            break
+        e = e.venv
     if hasattr(e, "envs") and len(e.envs):
         e = e.envs[0]
     e = getattr(e, "unwrapped", e)

@@ -14,6 +14,9 @@ from gymnasium import spaces
 
 from jamgym import Segment, SegmentConfig, SimulationError
 from jamgym._checks import check_choice, check_int, check_real
+from jamgym.detmath import matmul
+
+from . import shipped
 
 __all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH", "V1_KWARGS"]
 
@@ -436,8 +439,13 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     def _settled_state(self) -> dict:
         """The vented, unloaded segment after ``settle_time`` of damped motion and
         ``conditioning_cycles`` vacuum cycles (each: full vacuum for
-        ``CONDITIONING_JAM_TIME``, then vented for ``settle_time``), cached."""
+        ``CONDITIONING_JAM_TIME``, then vented for ``settle_time``), cached; the registered
+        envs' states ship with the package (:mod:`envs.shipped`)."""
         state = _START_CACHE.get(self._segment_key)
+        if state is None:  # the shipped state of a registered env's segment (envs.shipped)
+            state = shipped.load_start(self._segment_key, self.segment.get_state())
+            if state is not None:
+                _START_CACHE[self._segment_key] = state
         if state is None:
             seg = self.segment
             rate = seg.world.damping_rate
@@ -461,6 +469,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         """Core positions (world frame, m) of target ``j`` (simulated once, cached)."""
         key = self._target_key(j)
         shape = _TARGET_CACHE.get(key)
+        if shape is None:
+            shape = shipped.load_target(key, self.config.n_core, self.config.dim)
         if shape is None:
             shape = self._simulate_target(self._target_load(j))
             _TARGET_CACHE[key] = shape
@@ -499,14 +509,14 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _local(self, x: np.ndarray) -> np.ndarray:
         """World-frame points relative to the base -> (along axis, along normal) / L."""
-        return (x - self._base) @ self._frame / self.config.length
+        return matmul(x - self._base, self._frame) / self.config.length
 
     def _observe(self) -> np.ndarray:
         seg = self.segment
         cfg = self.config
         parts = [self._local(seg.core_positions()[1:]).ravel(),
-                 (seg.core_velocities()[1:] @ self._frame * (self._velocity_time / cfg.length))
-                 .ravel(),
+                 (matmul(seg.core_velocities()[1:], self._frame)
+                  * (self._velocity_time / cfg.length)).ravel(),
                  [self._vacuum], self._last_action,
                  self._local(self._target[1:]).ravel(),
                  [min(self._step_count / self.episode_length, 1.0)]]

@@ -13,6 +13,7 @@ import numpy as np
 
 from jamgym import SegmentConfig
 from jamgym._checks import check_real
+from jamgym.detmath import cos
 
 from .jam_segment import DEFAULT_EPISODE_LENGTH, JamSegmentEnv
 
@@ -250,7 +251,7 @@ class JamSegment3DEnv(JamSegmentEnv):
     def target_tensions(self, j: int) -> np.ndarray:
         """Tendon tensions (N) that make target ``j`` (see the class docstring)."""
         ang = np.asarray(self.config.tendon_angles)
-        share = np.maximum(0.0, np.cos(ang - self.target_directions[j]))
+        share = np.maximum(0.0, cos(ang - self.target_directions[j]))
         share = np.where(share > 1e-12, share, 0.0)
         return self.target_actuations[j] * self.max_actuation * share
 

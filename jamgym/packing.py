@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import detmath as _dm
 from ._checks import as_points, check_choice, check_int, check_real
 from .kernels import packing as _pk
 
@@ -325,7 +326,7 @@ class CylindricalShell(Region):
         rho = np.sqrt(rng.uniform(lo_r**2, hi_r**2))  # uniform in the annulus' area
         ang = rng.uniform(0.0, 2.0 * math.pi, r.shape[0])
         xs = self.x0 + r + room * rng.random(r.shape[0])
-        return np.stack([xs, rho * np.cos(ang), rho * np.sin(ang)], axis=1)
+        return np.stack([xs, rho * _dm.cos(ang), rho * _dm.sin(ang)], axis=1)
 
     def wall_code(self) -> tuple[int, np.ndarray]:
         wp = np.zeros(9)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import detmath as _dm
 from ._checks import check_int, check_real
 from .config import ContactModel
 from .segment import SegmentConfig
@@ -113,7 +114,7 @@ def membrane_sample(n_beads: int = 150, bead_radius: float | None = None,
     r_ring = float((np.linalg.norm(xb, axis=1) + rbs).max()) + rm * 1.02
     nm = int(math.ceil(2.0 * math.pi * r_ring / (1.9 * rm)))
     ang = 2.0 * math.pi * np.arange(nm) / nm
-    xm = r_ring * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    xm = r_ring * np.stack([_dm.cos(ang), _dm.sin(ang)], axis=1)
 
     w = World(dim=2, dt=1.0, gravity=(0.0, 0.0), contact=contact, integrator="euler",
               dt_safety=1.0, max_speed=50.0)

@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from . import detmath as _dm
 from ._checks import check_choice, check_int, check_real
 from .config import ContactModel
 from .world import World
@@ -455,8 +456,8 @@ class SegmentConfig:
         if self.dim == 2:
             return np.array([a, [-a[1], a[0]]])
         e = np.eye(3)[int(np.argmin(np.abs(a)))]
-        n1 = e - (e @ a) * a
-        n1 /= np.linalg.norm(n1)
+        n1 = e - _dm.dot(e, a) * a
+        n1 /= _dm.norm(n1)
         return np.array([a, n1, np.cross(a, n1)])
 
     @classmethod
@@ -938,7 +939,7 @@ class Segment:
         if self._dim == 2:
             return self._local([0.0], [off])
         ang = np.asarray(cfg.tendon_angles)
-        return self._local(np.zeros(len(ang)), off * np.cos(ang), off * np.sin(ang))
+        return self._local(np.zeros(len(ang)), off * _dm.cos(ang), off * _dm.sin(ang))
 
     @property
     def n_tendons(self) -> int:
@@ -994,7 +995,7 @@ class Segment:
             self._tensions[:] = self._tendon_tension
         else:
             ang = np.asarray(self.config.tendon_angles)
-            share = np.maximum(0.0, np.cos(ang - self.config.bend_direction))
+            share = np.maximum(0.0, _dm.cos(ang - self.config.bend_direction))
             self._tensions[:] = self._tendon_tension * np.where(share > 1e-12, share, 0.0)
         self._apply_loads()
 
@@ -1027,9 +1028,9 @@ class Segment:
         for k in range(len(t)):
             u = _parallel(u, tprev, t[k])
             tprev = t[k]
-        u = u - (u @ t[-1]) * t[-1]
-        u /= np.linalg.norm(u)
-        return float(math.atan2(np.cross(u, m1[-1]) @ t[-1], u @ m1[-1]))
+        u = u - _dm.dot(u, t[-1]) * t[-1]
+        u /= _dm.norm(u)
+        return float(math.atan2(_dm.dot(np.cross(u, m1[-1]), t[-1]), _dm.dot(u, m1[-1])))
 
     def set_tendon_tensions(self, tensions) -> None:
         """Tension of every tendon, N (>= 0), shape (n_tendons,)."""
@@ -1081,13 +1082,13 @@ class Segment:
     def tip_deflection(self) -> float:
         """Tip displacement transverse to the rest axis along :attr:`normal`, m."""
         base = self.world.positions[self.parts.core[0]]
-        return float((self.tip_position() - base) @ self._nrm)
+        return _dm.dot(self.tip_position() - base, self._nrm)
 
     def tip_lateral(self) -> np.ndarray:
         """Tip displacement across the rest axis in the rest frame, m: (along the left
         normal,) in 2D, (along n1, along n2) in 3D (see :attr:`SegmentConfig.frame`)."""
         base = self.world.positions[self.parts.core[0]]
-        return self._frame[1:] @ (self.tip_position() - base)
+        return _dm.matmul(self._frame[1:], self.tip_position() - base)
 
     def external_forces(self) -> np.ndarray:
         """External force on every particle (true weights, payload weight, tip force), N,

@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import detmath as _dm
 from ._checks import check_int, check_real
 
 __all__ = ["TubeMesh", "tube_mesh", "cap_rings", "fan", "mesh_edges"]
@@ -63,7 +64,7 @@ def tube_mesh(radius: float, length: float, n_around: int, n_rings: int) -> Tube
     k = np.repeat(np.arange(nr + 1), n)
     i = np.tile(np.arange(n), nr + 1)
     ang = 2.0 * math.pi * (i + 0.5 * (k % 2)) / n
-    pts = np.stack([k * length / nr, radius * np.cos(ang), radius * np.sin(ang)], axis=1)
+    pts = np.stack([k * length / nr, radius * _dm.cos(ang), radius * _dm.sin(ang)], axis=1)
     tris = []
     for kk in range(nr):
         a0, b0 = kk * n, (kk + 1) * n
@@ -116,7 +117,7 @@ def cap_rings(inner: float, outer: float, spacing: float) -> np.ndarray:
             continue
         m = max(3, int(math.ceil(2.0 * math.pi * rho / spacing)))
         ang = 2.0 * math.pi * (np.arange(m) + 0.5 * (j % 2)) / m
-        pts.extend(zip(rho * np.cos(ang), rho * np.sin(ang), strict=True))
+        pts.extend(zip(rho * _dm.cos(ang), rho * _dm.sin(ang), strict=True))
     return np.array(pts, dtype=float).reshape(-1, 2)
 
 

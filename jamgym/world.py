@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import detmath as _dm
 from ._checks import as_points, as_vector, check_choice, check_int, check_real
 from .config import ContactModel
 from .kernels import contact as _ck
@@ -666,7 +667,7 @@ class World:
                 cu = _normal_to(cd)
             else:
                 cu = as_vector("clamp_director", clamp_director, 3)
-                cu = cu - (cu @ cd) * cd
+                cu = cu - _dm.dot(cu, cd) * cd
             if np.linalg.norm(cu) == 0:
                 raise ValueError("add_rod: clamp_director must not be along clamp_direction")
             cu = cu / np.linalg.norm(cu)
@@ -748,7 +749,7 @@ class World:
         u = st[:, _rod.S_U:_rod.S_U + 3]
         t = st[:, _rod.S_T:_rod.S_T + 3]
         th = st[:, _rod.S_TH][:, None]
-        return t.copy(), np.cos(th) * u + np.sin(th) * np.cross(t, u)
+        return t.copy(), _dm.cos(th) * u + _dm.sin(th) * np.cross(t, u)
 
     def set_rod_torque(self, rod: int, torque) -> None:
         """External twisting moment on each edge of ``rod`` about its tangent, N m (scalar

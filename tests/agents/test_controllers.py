@@ -82,8 +82,34 @@ def test_calibration_from_env_matches_default_and_keeps_rng(env):
     pts = dict((a, x) for x, a in ctl.spec.feedforward)
     ref = dict((a, x) for x, a in DEFAULT_FEEDFORWARD)
     assert set(pts) == {0.0, 0.6}
+    # the constants are the shipped states' (the same on every machine), rounded
     for a, x in pts.items():
-        assert x == pytest.approx(ref[a], abs=1e-3)
+        assert x == pytest.approx(ref[a], abs=1e-6)
+    # and a tendon bends the vented segment toward its side, more for a larger pull
+    offsets = [x for x, _ in DEFAULT_FEEDFORWARD]
+    assert abs(offsets[0]) < 0.01 and np.all(np.diff(offsets) > 0.03)
+
+
+def test_calibration_from_a_vector_env_and_its_sb3_adapter_is_the_envs():
+    """The feed-forward of a controller built from a vector env (native, or behind the
+    SB3 adapter that ``jamgym evaluate`` and the PPO residual base use) is calibrated from
+    its own sub-environment, as from a single env; for JamSegment-v1, whose conditioned
+    start and targets differ from v0's, not v0's constants."""
+    from gymnasium.vector import AutoresetMode
+
+    from agents.sb3_vec import GymVecEnvAdapter
+    from envs.vector import make_vector_env
+
+    kw = dict(CHEAP, lateral_load_range=(0.05, 0.15), conditioning_cycles=1)
+    single = make_controller("bang-bang", gym.make("JamSegment-v0", **kw)).spec.feedforward
+    venv = make_vector_env(2, env_id="JamSegment-v0", **kw)
+    adapter = GymVecEnvAdapter(make_vector_env(2, env_id="JamSegment-v0",
+                                               autoreset_mode=AutoresetMode.SAME_STEP, **kw))
+    assert make_controller("bang-bang", venv).spec.feedforward == single
+    assert make_controller("bang-bang", adapter).spec.feedforward == single
+    assert single[0][0] != pytest.approx(DEFAULT_FEEDFORWARD[0][0], abs=1e-3)
+    venv.close()
+    adapter.close()
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -272,12 +298,13 @@ def test_sb3_evaluate_policy_runs_a_controller():
 def test_pid_settles_on_a_reachable_target(target):
     """Default env (0.02 s control steps): from rest, the default PID brings the shape error
     on target 1 or 2 (0.6 and 0.8 of the tendon maximum, the slowest) below
-    PID_SETTLING_ERROR within PID_SETTLING_TIME, keeps it there, then the gate jams."""
+    PID_SETTLING_ERROR within PID_SETTLING_TIME, keeps it there, then the gate jams
+    before the payload (at the episode's end, 2 s)."""
     e = gym.make("JamSegment-v0")
     ctl = make_controller("pid", e)
     obs, _ = e.reset(seed=0, options={"target_index": target, "payload_fraction": 1.0})
     st, errs, t, jammed = None, [], [], False
-    for k in range(75):  # 1.5 s
+    for k in range(100):  # 2 s
         a, st = ctl.predict(obs, state=st, episode_start=np.array([k == 0]))
         if a[0] > 0:
             jammed = True
@@ -288,7 +315,7 @@ def test_pid_settles_on_a_reachable_target(target):
         t.append(info["time"])
     errs, t = np.array(errs), np.array(t)
     assert errs[0] > 2 * PID_SETTLING_ERROR  # not settled from the start
-    assert jammed, "the gate did not jam within 1.5 s"
+    assert jammed, "the gate did not jam within the episode"
     window = t >= PID_SETTLING_TIME - 1e-9
     assert window.any()  # the jam comes after the settling time
     assert errs[window].max() < PID_SETTLING_ERROR  # settled by then, and stays
