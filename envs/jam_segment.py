@@ -18,7 +18,7 @@ from jamgym._checks import check_choice, check_int, check_real
 __all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH", "V1_KWARGS"]
 
 DEFAULT_EPISODE_LENGTH = 100
-"""Control steps per episode; the registered ``max_episode_steps`` equals it."""
+"""Control steps per episode (the env truncates itself; the ids register no time limit)."""
 
 #: damping rate (1/s) of the settling runs that make the starting state and the targets:
 #: near critical for the vented hanging segment's first (pendulum-like) mode, ~8-9 rad/s
@@ -47,8 +47,12 @@ _DEFAULT_MAX_ACTUATION = {"tendon": 1.5, "tip_force": 0.2}
 # Process-wide caches, shared by every env of the same segment (configuration and packing
 # seed): the settled starting state, and the target centrelines (the settled, vented
 # segment under a fixed actuation). Both are pure functions of their keys.
+# Only an env's own computations fill them (never an unpickled env: see __setstate__).
 _START_CACHE: dict[tuple, dict] = {}
 _TARGET_CACHE: dict[tuple, np.ndarray] = {}
+
+#: version of the pickled state (:meth:`JamSegmentEnv.__getstate__`)
+_PICKLE_VERSION = 2
 
 
 def _check_range(name: str, value, lo: float, hi: float | None) -> tuple[float, float]:
@@ -188,8 +192,11 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
       non-finite value. ``info["unstable"]`` is then ``True`` (``False`` on every other
       step), ``info["error"]`` says why, the observation is the last finite one and the
       reward is the penalty above; call ``reset`` next.
-    - Truncation: after ``episode_length`` control steps (the env truncates itself; the
-      registered ``TimeLimit`` has the same default ``max_episode_steps``).
+    - Truncation: after ``episode_length`` control steps. The env truncates itself (the
+      ids are registered without a ``TimeLimit``, so ``episode_length`` governs
+      ``gymnasium.make`` and ``make_vec`` too).
+
+    After either, ``step`` raises a ``RuntimeError`` until ``reset`` is called.
 
     ## Arguments
 
@@ -345,6 +352,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._settle_damping = SETTLE_DAMPING / self.time_scale
         self._velocity_time = VELOCITY_TIME * self.time_scale
         self._start_state = self._settled_state()
+        self._targets: dict[int, np.ndarray] = {}  # the target shapes this env has used
         self._axis = np.asarray(cfg.axis, dtype=float)
         self._nrm = seg.normal
         self._frame = self._make_frame()  # world -> rest-frame columns (s, n) / (s, n1, n2)
@@ -459,11 +467,14 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _target_shape(self, j: int) -> np.ndarray:
         """Core positions (world frame, m) of target ``j`` (simulated once, cached)."""
-        key = self._target_key(j)
-        shape = _TARGET_CACHE.get(key)
+        shape = self._targets.get(j)
         if shape is None:
-            shape = self._simulate_target(self._target_load(j))
-            _TARGET_CACHE[key] = shape
+            key = self._target_key(j)
+            shape = _TARGET_CACHE.get(key)
+            if shape is None:
+                shape = self._simulate_target(self._target_load(j))
+                _TARGET_CACHE[key] = shape
+            self._targets[j] = shape
         return shape.copy()
 
     def _simulate_target(self, load: Any, chunk: float = 0.05, t_min: float = 0.3,
@@ -620,8 +631,10 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         Returns (vacuum command u, actuation a: the fraction, or the 3D env's tendon
         fractions)."""
         if self._needs_reset:
-            raise RuntimeError(f"{type(self).__name__}.step called before reset() or after "
-                               "an unstable (terminated) step: call reset() first")
+            ended = "before reset()" if self._last_obs is None else \
+                "after the episode ended (terminated or truncated)"
+            raise RuntimeError(f"{type(self).__name__}.step called {ended}: call reset() "
+                               "first")
         act = np.asarray(action, dtype=np.float64)
         if act.shape != (self._n_action,):
             raise ValueError(f"action must have shape ({self._n_action},), got shape "
@@ -680,6 +693,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         info.update(terms)
         self._last_info = info
         truncated = self._step_count >= self.episode_length
+        self._needs_reset = truncated
         return obs.copy(), reward, False, truncated, dict(info)
 
     def _fail(self, err: SimulationError) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -780,52 +794,27 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._fig = None
 
     # ------------------------------------------------------------------ pickling
+    #: attributes rebuilt on unpickling instead of travelling (the render figure)
+    _NOT_PICKLED = ("_fig",)
+
     def __getstate__(self) -> dict:
-        """Constructor arguments, the cached segment states, and the episode state."""
-        caches = {"key": self._segment_key, "start": self._start_state,
-                  "targets": {k: v for k, v in _TARGET_CACHE.items()
-                              if k[0] == self._segment_key}}
-        dynamic = None
-        if not self._needs_reset:
-            dynamic = {"segment": self.segment.get_state(), "vacuum": self._vacuum,
-                       "last_action": self._last_action.copy(),
-                       "step_count": self._step_count, "target": self._target.copy(),
-                       "target_index": self._target_index,
-                       "payload_mass": self._payload_mass,
-                       "payload_step": self._payload_step, "hung": self._hung,
-                       "tip_at_hang": self._tip_at_hang.copy(), "base": self._base.copy(),
-                       "last_obs": self._last_obs.copy(), "last_info": dict(self._last_info)}
-        rng = None if self._np_random is None else self._np_random.bit_generator.state
-        return {"kwargs": self._kwargs, "caches": caches, "dynamic": dynamic, "rng": rng,
-                "rng_seed": self._np_random_seed}
+        """Every attribute (the segment, the episode, the generator, this env's own start
+        state and targets) except :attr:`_NOT_PICKLED`: a copy continues bit for bit."""
+        state = {k: v for k, v in self.__dict__.items() if k not in self._NOT_PICKLED}
+        state["_pickle_version"] = _PICKLE_VERSION
+        return state
 
     def __setstate__(self, state: dict) -> None:
-        kwargs = state["kwargs"]
-        key = state["caches"].get("key")
-        if key is None:  # pickled before the key travelled with the caches
-            key = (kwargs["config"], kwargs["segment_seed"], float(kwargs["settle_time"]))
-        _START_CACHE.setdefault(key, state["caches"]["start"])
-        for k, v in state["caches"]["targets"].items():
-            _TARGET_CACHE.setdefault(k, v)
-        self.__init__(**kwargs)
-        if state["rng"] is not None:
-            self._np_random = np.random.Generator(np.random.PCG64())
-            self._np_random.bit_generator.state = state["rng"]
-            self._np_random_seed = state["rng_seed"]
-        d = state["dynamic"]
-        if d is not None:
-            self.segment.set_state(d["segment"])
-            self.segment.set_vacuum(self.segment.vacuum)
-            self._vacuum = d["vacuum"]
-            self._last_action = d["last_action"]
-            self._step_count = d["step_count"]
-            self._target = d["target"]
-            self._target_index = d["target_index"]
-            self._payload_mass = d["payload_mass"]
-            self._payload_step = d["payload_step"]
-            self._hung = d["hung"]
-            self._tip_at_hang = d["tip_at_hang"]
-            self._base = d["base"]
-            self._last_obs = d["last_obs"]
-            self._last_info = d["last_info"]
-            self._needs_reset = False
+        """Restore :meth:`__getstate__`'s attributes. The restored env keeps its start
+        state and targets to itself: the process-wide caches are neither read nor
+        written (a pickle from another machine feeds no other env)."""
+        version = state.get("_pickle_version")
+        if version != _PICKLE_VERSION:
+            raise ValueError(f"cannot unpickle a {type(self).__name__} of pickle version "
+                             f"{version!r} (this jamgym writes and reads version "
+                             f"{_PICKLE_VERSION}): make the env anew")
+        state = dict(state)
+        del state["_pickle_version"]
+        self.__dict__.update(state)
+        for name in self._NOT_PICKLED:
+            setattr(self, name, None)

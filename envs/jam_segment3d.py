@@ -219,7 +219,7 @@ class JamSegment3DEnv(JamSegmentEnv):
             segment_seed=segment_seed, observe_payload=observe_payload,
             lateral_load_range=lateral_load_range, conditioning_cycles=conditioning_cycles,
             render_mode=render_mode)
-        self._kwargs = kwargs  # pickling rebuilds from this class's own arguments
+        self._kwargs = kwargs  # this class's own arguments
 
     # ------------------------------------------------------------------ hooks
     @property

@@ -9,6 +9,7 @@ process cache), so only the first env pays for them.
 
 from __future__ import annotations
 
+import copy
 import inspect
 import math
 import pickle
@@ -52,7 +53,8 @@ def test_registration_and_defaults():
     assert spec.entry_point == "envs.jam_segment3d:JamSegment3DEnv"
     assert spec.vector_entry_point == "envs.vector:JamSegment3DVectorEnv"
     default = inspect.signature(JamSegment3DEnv).parameters["episode_length"].default
-    assert spec.max_episode_steps == default == DEFAULT_EPISODE_LENGTH
+    assert default == DEFAULT_EPISODE_LENGTH
+    assert spec.max_episode_steps is None  # the env truncates itself at episode_length
     # timings of the default 3D segment (mass_scaling 25): the 2D ones times sqrt(25)
     e = JamSegment3DEnv(config=SMALL, settle_time=0.5, target_actuations=(0.6,),
                         target_directions=(math.pi / 2,))
@@ -66,7 +68,7 @@ def test_check_env_passes_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         e = gym.make("JamSegment3D-v0", render_mode="rgb_array", **KW)
-        assert e.spec.max_episode_steps == DEFAULT_EPISODE_LENGTH
+        assert e.spec.max_episode_steps is None
         check_env(e.unwrapped)
         e.close()
 
@@ -175,14 +177,18 @@ def test_unstable_step_terminates_with_a_finite_observation(env):
 
 # ------------------------------------------------------------------ pickling and rendering
 def test_pickle_round_trip_continues_the_episode(env):
-    env.reset(seed=2, options={"payload_fraction": 0.3})  # hung at the start of step 2
+    # hung at the start of step 2, with a lateral load (per-episode state, as in v1)
+    env.reset(seed=2, options={"payload_fraction": 0.3, "lateral_load": 0.1,
+                               "lateral_angle": 1.0})
     for a in _actions(3, seed=4):
         env.step(a)
-    assert env._hung
-    clone = pickle.loads(pickle.dumps(env))
-    actions = _actions(3, seed=1)
-    assert_same([env.step(a) for a in actions], [clone.step(a) for a in actions])
-    assert_same([env.reset()], [clone.reset()])  # the generator travelled too
+    assert env._hung and env._side_force.any()
+    clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    actions = _actions(3, seed=1)  # to the end of the episode (6 steps)
+    ref = [env.step(a) for a in actions] + [env.reset()]  # the generator travelled too
+    assert ref[-2][3] and ref[-2][4]["lateral_load"] == 0.1
+    for clone in clones:
+        assert_same(ref, [clone.step(a) for a in actions] + [clone.reset()])
 
 
 def test_render_gives_an_rgb_frame():
