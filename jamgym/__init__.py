@@ -16,7 +16,9 @@ __all__ = ["World", "ContactModel", "Contacts", "SimulationError", "Segment", "S
            "step_worlds", "__version__"]
 
 # Gymnasium registration (string entry points only: importing jamgym never imports the envs
-# package, and jamgym works without gymnasium installed).
+# package, and jamgym works without gymnasium installed). No ``max_episode_steps``: the envs
+# truncate themselves after their ``episode_length`` (a registered TimeLimit would cut an
+# ``episode_length`` above it short without a word).
 try:
     import gymnasium as _gymnasium
 except ImportError:  # pragma: no cover - gymnasium is a dependency, but keep the core usable
@@ -25,14 +27,12 @@ if _gymnasium is not None and "JamSegment-v0" not in _gymnasium.registry:
     _gymnasium.register(
         id="JamSegment-v0",
         entry_point="envs.jam_segment:JamSegmentEnv",
-        max_episode_steps=100,  # = envs.jam_segment.DEFAULT_EPISODE_LENGTH
         vector_entry_point="envs.vector:JamSegmentVectorEnv",
     )
 if _gymnasium is not None and "JamSegment-v1" not in _gymnasium.registry:
     _gymnasium.register(
         id="JamSegment-v1",
         entry_point="envs.jam_segment:JamSegmentEnv",
-        max_episode_steps=100,
         vector_entry_point="envs.vector:JamSegmentVectorEnv",
         kwargs={"lateral_load_range": (0.05, 0.15), "actuation_weight": 0.2,
                 "conditioning_cycles": 1},  # = envs.jam_segment.V1_KWARGS
@@ -41,7 +41,6 @@ if _gymnasium is not None and "JamSegment3D-v0" not in _gymnasium.registry:
     _gymnasium.register(
         id="JamSegment3D-v0",
         entry_point="envs.jam_segment3d:JamSegment3DEnv",
-        max_episode_steps=100,  # = envs.jam_segment.DEFAULT_EPISODE_LENGTH
         vector_entry_point="envs.vector:JamSegment3DVectorEnv",
     )
 del _gymnasium

@@ -45,7 +45,8 @@ def test_registration_matches_the_defaults():
     spec = gym.spec("JamSegment-v0")
     assert spec.entry_point == "envs.jam_segment:JamSegmentEnv"
     default = inspect.signature(JamSegmentEnv).parameters["episode_length"].default
-    assert spec.max_episode_steps == default == DEFAULT_EPISODE_LENGTH
+    assert default == DEFAULT_EPISODE_LENGTH
+    assert spec.max_episode_steps is None  # the env truncates itself at episode_length
     assert spec.vector_entry_point == "envs.vector:JamSegmentVectorEnv"
 
 
@@ -75,7 +76,7 @@ def test_check_env_passes_without_warnings(env_id):
         for msg in allowed:
             warnings.filterwarnings("ignore", message=msg)
         e = gym.make(f"jamgym:{env_id}", render_mode="rgb_array", **KW)
-        assert e.spec.max_episode_steps == DEFAULT_EPISODE_LENGTH
+        assert e.spec.max_episode_steps is None
         check_env(e.unwrapped)
         e.close()
 

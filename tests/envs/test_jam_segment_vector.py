@@ -68,7 +68,7 @@ def test_make_vec_uses_the_native_vector_env():
     v = gym.make_vec("JamSegment-v0", num_envs=2, **KW)
     try:
         assert isinstance(v.unwrapped, JamSegmentVectorEnv)
-        assert v.num_envs == 2 and v.max_episode_steps == 100
+        assert v.num_envs == 2 and v.max_episode_steps is None  # episode_length governs
         assert v.single_observation_space.shape == (124,)
         assert v.observation_space.shape == (2, 124) and v.action_space.shape == (2, 2)
         assert v.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
