@@ -133,7 +133,12 @@ class JamSegmentVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ step
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                      dict[str, Any]]:
-        acts = list(iterate(self.action_space, actions))
+        shape = np.shape(actions)
+        if shape != self.action_space.shape:
+            raise ValueError(f"actions must have shape {self.action_space.shape} (num_envs="
+                             f"{self.num_envs} actions of shape "
+                             f"{self.single_action_space.shape}), got shape {shape}")
+        acts = list(iterate(self.action_space, np.asarray(actions)))
         mode = self.autoreset_mode
         if mode == AutoresetMode.DISABLED and self._autoreset_envs.any():
             raise RuntimeError("autoreset_mode=DISABLED: reset the finished sub-environments "
