@@ -36,11 +36,11 @@ length). Gravity acts with the true masses even when ``mass_scaling`` inflates i
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-from ._checks import check_choice, check_int, check_real
+from ._checks import as_vector, check_choice, check_int, check_real
 from .config import ContactModel
 from .world import World
 
@@ -1162,13 +1162,58 @@ class Segment:
         """Full state (restoring it replays the same trajectory bit for bit)."""
         return {"world": self.world.get_state(), "vacuum": self._vacuum,
                 "tip_force": self._tip_force.copy(), "payload": self._payload,
-                "tendon": self._tendon_tension, "tensions": self._tensions.copy()}
+                "tendon": self._tendon_tension, "tensions": self._tensions.copy(),
+                "config": self.config, "seed": self.seed, "n": self.world.n}
+
+    def check_state(self, state: dict) -> None:
+        """Raise (``TypeError``/``ValueError``, naming what differs) unless ``state`` is a
+        :meth:`get_state` of a segment of the same configuration and packing seed, with
+        the same particle count (its world state checked by :meth:`World.check_state`).
+        Changes nothing."""
+        if not isinstance(state, dict):
+            raise TypeError(f"state must be a dict from Segment.get_state(), got "
+                            f"{type(state).__name__}")
+        keys = ("world", "vacuum", "tip_force", "payload", "tendon", "tensions", "config",
+                "seed", "n")
+        missing = [k for k in keys if k not in state]
+        if missing:
+            raise ValueError(f"state lacks {missing}: not a Segment.get_state() of this jamgym")
+        if state["config"] != self.config:
+            theirs, mine = state["config"], self.config
+            if isinstance(theirs, SegmentConfig):
+                diff = [f"{f.name}={getattr(theirs, f.name)!r} (this segment: "
+                        f"{getattr(mine, f.name)!r})" for f in fields(mine)
+                        if getattr(theirs, f.name) != getattr(mine, f.name)]
+            else:
+                diff = [f"a {type(theirs).__name__}, not a SegmentConfig"]
+            raise ValueError("state['config'] is another segment's configuration: "
+                             + ", ".join(diff))
+        if state["seed"] != self.seed:
+            raise ValueError(f"state['seed']={state['seed']!r} (packing seed) does not match "
+                             f"this segment's seed={self.seed}")
+        if state["n"] != self.world.n:
+            raise ValueError(f"state['n']={state['n']!r} particles does not match this "
+                             f"segment's {self.world.n}")
+        self.world.check_state(state["world"])
+        if len(state["world"]["_x"]) != self.world.n:
+            raise ValueError(f"state['world'] has {len(state['world']['_x'])} particles, this "
+                             f"segment {self.world.n}")
+        check_real("state['vacuum']", state["vacuum"], 0.0, 1.0)
+        check_real("state['payload']", state["payload"], 0.0, None)
+        check_real("state['tendon']", state["tendon"], 0.0, None)
+        as_vector("state['tip_force']", state["tip_force"], self._dim)
+        t = np.asarray(state["tensions"], dtype=np.float64)
+        if t.shape != self._tensions.shape or not np.isfinite(t).all():
+            raise ValueError(f"state['tensions'] must be {len(self._tensions)} finite "
+                             f"tensions, got shape {t.shape}")
 
     def set_state(self, state: dict) -> None:
-        """Restore a state from :meth:`get_state`."""
+        """Restore a state from :meth:`get_state` (checked first by :meth:`check_state`:
+        a refused state leaves the segment unchanged)."""
+        self.check_state(state)
         self.world.set_state(state["world"])
         self._vacuum = state["vacuum"]
         self._tip_force = state["tip_force"].copy()
         self._payload = state["payload"]
         self._tendon_tension = state["tendon"]
-        self._tensions[:] = state.get("tensions", self._tendon_tension)
+        self._tensions[:] = state["tensions"]

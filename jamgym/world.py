@@ -1152,15 +1152,85 @@ class World:
               "_tidx", "_tpar", "_pidx", "_pdepth", "_tnode", "_tanchor", "_ttension", "_bscal",
               "_redge", "_rjoint", "_rstate", "_rjpar", "_ptri")
 
+    #: per-particle arrays of the state: (n, 3) and (n,)
+    _PER_PARTICLE = ("_x", "_v", "_w", "_f", "_t", "_fext", "_xref", "_rad", "_inv_m",
+                     "_inv_I", "_fixed", "_ids", "_mass_by_id", "_rho_by_id")
+    #: arrays of particle indices in the state
+    _INDEX_ARRAYS = ("_excl", "_bidx", "_tidx", "_pidx", "_tnode", "_redge", "_ptri")
+    _SCALARS = ("time", "steps", "need_rebuild", "have_forces", "dt", "contact", "dim",
+                "thickness", "periodic", "rods")
+
     def get_state(self) -> dict:
         """A deep copy of the full dynamic state (restoring it replays bit for bit)."""
         s = {k: getattr(self, k).copy() for k in self._STATE}
         s.update(time=self._time, steps=self._steps, need_rebuild=self._need_rebuild,
-                 have_forces=self._have_forces, dt=self._dt, contact=self._contact)
+                 have_forces=self._have_forces, dt=self._dt, contact=self._contact,
+                 dim=self._dim, thickness=self._thickness,
+                 periodic=tuple(bool(p > 0.0) for p in self._period), rods=list(self._rods))
         return s
 
+    def check_state(self, state: dict) -> None:
+        """Raise (``TypeError``/``ValueError``, naming what differs) unless ``state`` is a
+        :meth:`get_state` of a world this one can take: same dim, disc thickness and
+        periodic axes, and arrays whose shapes, dtypes and indices are consistent with its
+        particle, wall and rod counts. Changes nothing."""
+        if not isinstance(state, dict):
+            raise TypeError(f"state must be a dict from World.get_state(), got "
+                            f"{type(state).__name__}")
+        missing = [k for k in self._STATE + self._SCALARS if k not in state]
+        if missing:
+            raise ValueError(f"state lacks {missing}: not a World.get_state() of this jamgym")
+        if state["dim"] != self._dim:
+            raise ValueError(f"state['dim']={state['dim']!r} does not match this world's "
+                             f"dim={self._dim}")
+        if state["thickness"] != self._thickness:
+            raise ValueError(f"state['thickness']={state['thickness']!r} does not match this "
+                             f"world's thickness={self._thickness!r}")
+        periodic = tuple(bool(p > 0.0) for p in self._period)
+        if tuple(state["periodic"]) != periodic:
+            raise ValueError(f"state['periodic']={tuple(state['periodic'])!r} (periodic axes) "
+                             f"does not match this world's {periodic!r}")
+        if not isinstance(state["contact"], ContactModel):
+            raise TypeError(f"state['contact'] must be a ContactModel, got "
+                            f"{type(state['contact']).__name__}")
+        check_real("state['dt']", state["dt"], 0.0, None, lo_open=True)
+        for k in self._STATE:
+            a, mine = state[k], getattr(self, k)
+            if not isinstance(a, np.ndarray) or a.dtype != mine.dtype or a.ndim != mine.ndim:
+                got = f"{a.dtype} array of shape {a.shape}" if isinstance(a, np.ndarray) \
+                    else type(a).__name__
+                raise ValueError(f"state[{k!r}] must be a {mine.dtype} array with {mine.ndim} "
+                                 f"dimensions, got {got}")
+            if k not in ("_whist", "_wrhist") and a.shape[1:] != mine.shape[1:]:
+                raise ValueError(f"state[{k!r}] has shape {a.shape}, expected (m, "
+                                 + ", ".join(map(str, mine.shape[1:])) + ")")
+        n, nw = len(state["_x"]), len(state["_wp"])
+        for k in self._PER_PARTICLE:
+            if len(state[k]) != n:
+                raise ValueError(f"state[{k!r}] has {len(state[k])} rows for {n} particles")
+        for k, shape in (("_start", (n + 1,)), ("_wn", (nw, 3)), ("_wv", (nw, 3)),
+                         ("_whist", (n, nw, 3)), ("_wrhist", (n, nw, 3))):
+            if state[k].shape != shape:
+                raise ValueError(f"state[{k!r}] has shape {state[k].shape}, expected {shape} "
+                                 f"({n} particles, {nw} walls)")
+        if not np.array_equal(np.sort(state["_ids"]), np.arange(n)):
+            raise ValueError(f"state['_ids'] is not a permutation of the {n} particles")
+        for k in self._INDEX_ARRAYS:
+            a = state[k]
+            lo = -1 if k == "_tidx" else 0  # -1: a clamped bending triplet's first node
+            if a.size and (a.min() < lo or a.max() >= n):
+                raise ValueError(f"state[{k!r}] holds particle indices outside [{lo}, "
+                                 f"{n - 1}]")
+        ne = len(state["_redge"])
+        for e0, m in state["rods"]:
+            if e0 < 0 or m < 0 or e0 + m > ne:
+                raise ValueError(f"state['rods'] has a rod (edges {e0}..{e0 + m - 1}) beyond "
+                                 f"its {ne} rod edges")
+
     def set_state(self, state: dict) -> None:
-        """Restore a state from :meth:`get_state`."""
+        """Restore a state from :meth:`get_state` (checked first by :meth:`check_state`:
+        a refused state leaves the world unchanged)."""
+        self.check_state(state)
         for k in self._STATE:
             setattr(self, k, state[k].copy())
         self._time = state["time"]
@@ -1169,6 +1239,7 @@ class World:
         self._have_forces = state["have_forces"]
         self._dt = state["dt"]
         self.contact = state["contact"]
+        self._rods = list(state["rods"])
         self._inv_cache = None
         self._dt_checked = False
 

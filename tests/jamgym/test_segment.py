@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jamgym import Segment, SegmentConfig
+from jamgym import Segment, SegmentConfig, World
 from jamgym.figures import simulate
 
 
@@ -91,3 +91,35 @@ def test_proposal_config_is_the_proposals_segment():
     seg.set_vacuum(1.0)
     assert seg.world.contact.stiffness == pytest.approx(1e3 * (1 + 9.0))
     seg.run(0.01)
+
+
+def test_set_state_refuses_another_segments_state_and_changes_nothing():
+    """States of another dimension, configuration or packing seed are refused, naming what
+    differs, before anything changes (core-only segments keep this cheap)."""
+    cfg = SegmentConfig(sleeve=False)
+    seg = Segment(cfg, seed=0)
+    seg.set_tip_force((0.01, 0.0))
+    seg.run(0.002)
+    before = seg.get_state()
+    x0 = seg.world.positions.copy()
+    others = [
+        (Segment(SegmentConfig(dim=3, sleeve=False)).get_state(), r"dim=3 \(this segment: 2\)"),
+        (Segment(cfg.with_(n_core=11)).get_state(), r"n_core=11 \(this segment: 21\)"),
+        (Segment(cfg, seed=1).get_state(), r"state\['seed'\]=1"),
+        (dict(before, tensions=np.zeros(3)), r"state\['tensions'\] must be 1 finite"),
+        (dict(before, world={**before["world"], "dim": 3}), r"state\['dim'\]=3"),
+    ]
+    for state, match in others:
+        with pytest.raises(ValueError, match=match):
+            seg.set_state(state)
+        after = seg.get_state()
+        assert np.array_equal(seg.world.positions, x0)
+        assert np.array_equal(after["tip_force"], before["tip_force"])
+        assert after["world"]["steps"] == before["world"]["steps"]
+        assert all(np.array_equal(after["world"][k], before["world"][k])
+                   for k in World._STATE)
+    seg.run(0.002)
+    a = seg.world.positions.copy()
+    seg.set_state(before)
+    seg.run(0.002)
+    assert np.array_equal(a, seg.world.positions)

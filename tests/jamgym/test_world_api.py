@@ -641,3 +641,53 @@ def test_scale_box_deforms_the_periodic_box_affinely():
         w.scale_box([1.0, 1.0, 2.0])
     with pytest.raises(ValueError, match=r"factors\[0\]=0.0 is outside the valid range"):
         w.scale_box([0.0, 1.0, 1.0])
+
+
+def _snapshot(w: World) -> dict:
+    s = w.get_state()
+    s.update(positions=w.positions.copy(), n=w.n, n_walls=w.n_walls)
+    return s
+
+
+def _assert_unchanged(w: World, before: dict) -> None:
+    after = _snapshot(w)
+    assert set(after) == set(before)
+    for k, v in before.items():
+        if isinstance(v, np.ndarray):
+            assert v.dtype == after[k].dtype and np.array_equal(v, after[k]), k
+        else:
+            assert v == after[k], k
+
+
+def test_set_state_refuses_another_worlds_state_and_changes_nothing():
+    """A 3D state into a 2D world, another particle count in a broken state, a disc world's
+    state into a sphere world, a periodic one into a closed one: each refused with what
+    differs, the world unchanged (and a good state restores as before)."""
+    w2 = random_gas(dim=2, n=20, seed=1)
+    w2.step(5)
+    good = w2.get_state()
+    w2.step(5)
+    before = _snapshot(w2)
+    bad = {"dim": (random_gas(dim=3, n=20, seed=1).get_state(), r"state\['dim'\]=3 .*dim=2"),
+           "thickness": (random_gas(dim=2, n=20, seed=1, thickness=1e-3).get_state(),
+                         r"state\['thickness'\]=0.001"),
+           "periodic": (random_gas(dim=2, n=20, seed=1, periodic=[(0.0, 1.0), None])
+                        .get_state(), r"state\['periodic'\]=\(True, False, False\)")}
+    torn = dict(good, _v=good["_v"][:-1])
+    bad["rows"] = (torn, r"state\['_v'\] has 19 rows for 20 particles")
+    bad["dtype"] = (dict(good, _fixed=good["_fixed"].astype(np.int64)),
+                    r"state\['_fixed'\] must be a uint8 array")
+    bad["missing"] = ({k: v for k, v in good.items() if k != "dim"}, r"lacks \['dim'\]")
+    bad["index"] = (dict(good, _ids=good["_ids"][::-1] * 2), "not a permutation")
+    for state, match in bad.values():
+        with pytest.raises(ValueError, match=match):
+            w2.set_state(state)
+        _assert_unchanged(w2, before)
+    with pytest.raises(TypeError, match="must be a dict"):
+        w2.set_state([1, 2])
+    w2.set_state(good)
+    assert w2.steps == 5
+    # loading into an empty world of the same kind (dim, box) stays allowed
+    empty = World(dim=2, dt=1e-9)
+    empty.set_state(good)
+    assert empty.n == 20 and np.array_equal(empty.positions, w2.positions)
