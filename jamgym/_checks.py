@@ -9,16 +9,21 @@ import numpy as np
 
 def check_real(name: str, value: float, lo: float | None = None, hi: float | None = None,
                lo_open: bool = False, hi_open: bool = False) -> float:
-    """Return ``value`` as float if it is finite and inside the range, else raise ValueError."""
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a real number, got {value!r}") from None
+    """Return ``value`` as float if it is a finite real number (not a string, not a bool)
+    inside the range, else raise TypeError / ValueError."""
     lo_s = "-inf" if lo is None else f"{lo:g}"
     hi_s = "inf" if hi is None else f"{hi:g}"
     left = "(" if lo_open or lo is None else "["
     right = ")" if hi_open or hi is None else "]"
     rng = f"{left}{lo_s}, {hi_s}{right}"
+    if isinstance(value, (str, bytes, bool, np.bool_)) or \
+            (isinstance(value, np.ndarray) and value.dtype.kind not in "iuf"):
+        raise TypeError(f"{name} must be a real number, got {value!r} (valid range {rng})")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number, got {value!r} (valid range {rng})") \
+            from None
     ok = math.isfinite(x)
     if ok and lo is not None:
         ok = x > lo if lo_open else x >= lo
@@ -32,14 +37,31 @@ def check_real(name: str, value: float, lo: float | None = None, hi: float | Non
 
 def check_int(name: str, value: int, lo: int | None = None, hi: int | None = None) -> int:
     """Return ``value`` as int if it is an integer inside [lo, hi], else raise."""
+    lo_s = "-inf" if lo is None else str(lo)
+    hi_s = "inf" if hi is None else str(hi)
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
+        raise TypeError(f"{name} must be an integer, got {value!r} (valid range [{lo_s}, "
+                        f"{hi_s}])")
     v = int(value)
     if (lo is not None and v < lo) or (hi is not None and v > hi):
-        lo_s = "-inf" if lo is None else str(lo)
-        hi_s = "inf" if hi is None else str(hi)
         raise ValueError(f"{name}={v!r} is outside the valid range [{lo_s}, {hi_s}]")
     return v
+
+
+def check_bool(name: str, value: bool) -> bool:
+    """Return ``value`` as bool if it is one (Python or NumPy), else raise TypeError."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def as_indices(name: str, value) -> np.ndarray:
+    """Return ``value`` (an integer or an array of them) as an int64 array, else raise
+    TypeError: a float or bool index would silently pick another particle."""
+    a = np.asarray(value)
+    if a.size and (a.dtype.kind not in "iu" or isinstance(value, (bool, np.bool_))):
+        raise TypeError(f"{name} must be integer particle indices, got {value!r}")
+    return a.astype(np.int64)
 
 
 def check_choice(name: str, value: str, choices: tuple[str, ...]) -> str:

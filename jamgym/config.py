@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import check_choice, check_real
+from ._checks import check_bool, check_choice, check_real
 
 # Layout of the flat parameter vector the contact kernels read (see kernels/contact.py).
 P_MODEL, P_KN, P_KT, P_DAMP_MODE, P_DAMP, P_GAMMA_N, P_GAMMA_T, P_MU, P_MU_R, P_LIMIT = range(10)
@@ -80,6 +80,7 @@ class ContactModel:
         check_real("ContactModel.youngs_modulus", self.youngs_modulus, 0.0, None, lo_open=True)
         check_real("ContactModel.poisson_ratio", self.poisson_ratio, -1.0, 0.5,
                    lo_open=True, hi_open=True)
+        check_bool("ContactModel.limit_damping", self.limit_damping)
 
     # ----------------------------------------------------------------- derived quantities
     @property

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import check_bool, check_real
 from .segment import Segment, SegmentConfig
 from .sweep import make_backend, run_sweep, write_table
 
@@ -50,6 +51,9 @@ class Dimension:
     log: bool = False
 
     def __post_init__(self) -> None:
+        check_real("Dimension.low", self.low)
+        check_real("Dimension.high", self.high)
+        check_bool("Dimension.log", self.log)
         if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
             raise ValueError(f"Dimension low={self.low!r}, high={self.high!r}: need "
                              "finite low < high")

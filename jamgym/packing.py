@@ -193,8 +193,8 @@ class Box(Region):
 
     def __init__(self, lo: Sequence[float], hi: Sequence[float],
                  periodic: bool | Sequence[bool] = False) -> None:
-        lo_t = tuple(float(v) for v in np.atleast_1d(np.asarray(lo, dtype=np.float64)))
-        hi_t = tuple(float(v) for v in np.atleast_1d(np.asarray(hi, dtype=np.float64)))
+        lo_t = tuple(check_real(f"Box.lo[{a}]", v) for a, v in enumerate(np.atleast_1d(lo)))
+        hi_t = tuple(check_real(f"Box.hi[{a}]", v) for a, v in enumerate(np.atleast_1d(hi)))
         d = len(lo_t)
         if d not in (2, 3):
             raise ValueError(f"Box.lo must have 2 or 3 components, got {len(lo_t)}")

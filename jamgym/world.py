@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import as_points, as_vector, check_choice, check_int, check_real
+from ._checks import as_indices, as_points, as_vector, check_choice, check_int, check_real
 from .config import ContactModel
 from .kernels import contact as _ck
 from .kernels import integrate as _ik
@@ -432,7 +432,7 @@ class World:
 
     def exclude_pairs(self, pairs) -> None:
         """Never let the listed particle pairs (user indices, shape (m, 2)) touch."""
-        p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        p = as_indices("pairs", pairs).reshape(-1, 2)
         if p.size and (p.min() < 0 or p.max() >= self.n):
             raise ValueError(f"exclude_pairs: indices must be in [0, {self.n - 1}]")
         if (p[:, 0] == p[:, 1]).any():
@@ -492,7 +492,7 @@ class World:
         """
         if self._dim != 2:
             raise ValueError("add_bending is the planar (dim=2) rod; use dim=2")
-        t = np.asarray(triplets, dtype=np.int64).reshape(-1, 3)
+        t = as_indices("triplets", triplets).reshape(-1, 3)
         if t.size and (t[:, 1:].min() < 0 or t.max() >= self.n or t[:, 0].min() < -1):
             raise ValueError(f"add_bending: indices must be in [0, {self.n - 1}] (-1 for a "
                              "clamped first node)")
@@ -531,7 +531,7 @@ class World:
         """
         if self._dim != 2:
             raise ValueError("add_pressure_loop is planar (dim=2)")
-        nd = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        nd = as_indices("nodes", nodes).reshape(-1)
         if len(nd) < 3 or nd.min() < 0 or nd.max() >= self.n:
             raise ValueError(f"add_pressure_loop: need >= 3 nodes in [0, {self.n - 1}]")
         depth = check_real("depth", depth, 0.0, None, lo_open=True)
@@ -552,7 +552,7 @@ class World:
         """
         if self._dim != 3:
             raise ValueError("add_pressure_surface is 3D (dim=3); use add_pressure_loop in 2D")
-        t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+        t = as_indices("triangles", triangles).reshape(-1, 3)
         if len(t) == 0 or t.min() < 0 or t.max() >= self.n:
             raise ValueError(f"add_pressure_surface: need >= 1 triangle with indices in "
                              f"[0, {self.n - 1}]")
@@ -634,7 +634,7 @@ class World:
         """
         if self._dim != 3:
             raise ValueError("add_rod is the 3D rod (dim=3); use add_bending in 2D")
-        nd = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        nd = as_indices("nodes", nodes).reshape(-1)
         if len(nd) < 2 or nd.min() < 0 or nd.max() >= self.n:
             raise ValueError(f"add_rod: need >= 2 nodes in [0, {self.n - 1}], got {len(nd)}")
         closed = bool(closed)
@@ -840,7 +840,7 @@ class World:
         return {"bond": e_bond, "bending": e_bend + e_rod, "pressure_volume": vol}
 
     def _pairs(self, name: str, pairs, width: int) -> np.ndarray:
-        p = np.asarray(pairs, dtype=np.int64).reshape(-1, width)
+        p = as_indices(name, pairs).reshape(-1, width)
         if p.size and (p.min() < 0 or p.max() >= self.n):
             raise ValueError(f"{name}: indices must be in [0, {self.n - 1}]")
         return p
@@ -866,7 +866,7 @@ class World:
         self._dt_checked = False
 
     def _index(self, idx) -> np.ndarray:
-        i = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        i = np.atleast_1d(as_indices("idx", idx))
         if i.size and (i.min() < 0 or i.max() >= self.n):
             raise IndexError(f"particle index out of range [0, {self.n - 1}]: {idx!r}")
         return self._inv()[i]
