@@ -40,11 +40,18 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
-from ._checks import as_vector, check_choice, check_int, check_real
+from ._checks import as_vector, check_bool, check_choice, check_int, check_real
 from .config import ContactModel
 from .world import World
 
 __all__ = ["SegmentConfig", "Segment"]
+
+
+#: most bead diameters across a packed sleeve (the default sleeves hold two)
+MAX_BEAD_LAYERS = 25
+#: most beads in a packed sleeve (estimated; the default 3D sleeve holds about 600: the
+#: cost of a step grows linearly with them)
+MAX_BEADS = 50_000
 
 
 @dataclass(frozen=True)
@@ -207,8 +214,11 @@ class SegmentConfig:
 
     def __post_init__(self) -> None:
         c = "SegmentConfig."
-        if self.dim not in (2, 3) or isinstance(self.dim, bool):
-            raise ValueError(f"{c}dim={self.dim!r} must be 2 (planar) or 3")
+        if isinstance(self.dim, bool) or not isinstance(self.dim, (int, np.integer)) or \
+                self.dim not in (2, 3):
+            raise ValueError(f"{c}dim={self.dim!r} must be the integer 2 (planar) or 3")
+        for name in ("core_bending", "sleeve", "membrane", "membrane_hoop"):
+            check_bool(c + name, getattr(self, name))
         d = self.dim
         # fields left None and filled with this dimension's default (with_ re-derives them
         # when the dimension changes)
@@ -300,8 +310,56 @@ class SegmentConfig:
                     f"{c}sleeve_thickness={self.sleeve_thickness!r} must be at least one bead "
                     f"diameter ({2 * self.bead_radius * (1 + self.bead_radius_spread):.4g} m) "
                     "for bead_layout='packed'")
+        self._check_geometry()
+
+    def _check_geometry(self) -> None:
+        """Plausibility of the geometry: a segment no wider than it is long, a sleeve of at
+        most ``MAX_BEAD_LAYERS`` bead diameters and ``MAX_BEADS`` beads."""
+        c = "SegmentConfig."
+        outer = self.outer_radius
+        if 2.0 * outer > self.length:
+            rest = outer - self.sleeve_thickness  # core, membrane and its nodes
+            packed = self.sleeve and (self.bead_layout == "packed" or self.membrane)
+            if packed and rest < 0.5 * self.length:
+                raise ValueError(
+                    f"{c}sleeve_thickness={self.sleeve_thickness!r} is outside the valid range "
+                    f"(0, {0.5 * self.length - rest:.4g}] m for core_radius="
+                    f"{self.core_radius!r}: the outer diameter (2 x {outer:.4g} m, core_radius "
+                    f"+ sleeve_thickness + membrane) must not exceed length={self.length!r}")
+            raise ValueError(
+                f"{c}core_radius={self.core_radius!r}: the outer diameter (2 x {outer:.4g} m"
+                f"{', with the sleeve' if self.sleeve else ''}) must not exceed "
+                f"length={self.length!r}; valid range of core_radius: (0, "
+                f"{max(0.5 * self.length - (outer - self.core_radius), 0.0):.4g}] m")
+        if not (self.sleeve and self.bead_layout == "packed"):
+            return
+        rb, t = self.bead_radius, self.sleeve_thickness
+        if t > 2.0 * MAX_BEAD_LAYERS * rb:
+            raise ValueError(
+                f"{c}sleeve_thickness={t!r} is outside the valid range [{2 * rb:.4g}, "
+                f"{2 * MAX_BEAD_LAYERS * rb:.4g}] m: at most {MAX_BEAD_LAYERS} bead diameters "
+                f"(bead_radius={rb!r})")
+        beads = self.estimated_beads
+        if beads > MAX_BEADS:
+            rb_min = rb * (beads / MAX_BEADS) ** (1.0 / self.dim)
+            raise ValueError(
+                f"{c}bead_radius={rb!r} is outside the valid range [{rb_min:.4g}, inf) m for "
+                f"sleeve_thickness={t!r} and length={self.length!r}: the sleeve would hold "
+                f"about {beads:.0f} beads, more than {MAX_BEADS}")
 
     # ----------------------------------------------------------------- derived quantities
+    @property
+    def estimated_beads(self) -> float:
+        """Beads a packed sleeve of this geometry holds at ``packing_fraction`` (estimate:
+        sleeve area (2D, both strips) or volume (3D) over the mean bead's)."""
+        rm = self.membrane_node_radius_m
+        span = max(self.length - 2.0 * rm, 0.0)
+        t, rb, rc = self.sleeve_thickness, self.bead_radius, self.core_radius
+        if self.dim == 2:
+            return 2.0 * span * t * self.packing_fraction / (math.pi * rb**2)
+        shell = math.pi * ((rc + t) ** 2 - rc**2) * span
+        return shell * self.packing_fraction / (4.0 / 3.0 * math.pi * rb**3)
+
     @property
     def dx(self) -> float:
         """Rest spacing of core nodes, m."""

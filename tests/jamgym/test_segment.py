@@ -123,3 +123,41 @@ def test_set_state_refuses_another_segments_state_and_changes_nothing():
     seg.set_state(before)
     seg.run(0.002)
     assert np.array_equal(a, seg.world.positions)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(sleeve_thickness=0.2), r"SegmentConfig\.sleeve_thickness=0\.2 is outside the valid "
+     r"range \(0, 0\.0668\] m .*must not exceed length=0\.15"),
+    (dict(dim=3, sleeve_thickness=0.2), r"sleeve_thickness=0\.2 is outside the valid range "
+     r"\(0, 0\.064\] m"),
+    (dict(length=0.02), r"sleeve_thickness=0\.008 is outside .*length=0\.02"),
+    (dict(sleeve=False, core_radius=0.1), r"SegmentConfig\.core_radius=0\.1: .*valid range of "
+     r"core_radius: \(0, 0\.075\] m"),
+    (dict(bead_radius=1e-4, bead_radius_spread=0.0), r"sleeve_thickness=0\.008 is outside the "
+     r"valid range \[0\.0002, 0\.005\] m: at most 25 bead diameters"),
+    (dict(dim=3, bead_radius=3e-4, bead_radius_spread=0.0), r"SegmentConfig\.bead_radius=0\.0003 "
+     r"is outside the valid range \[0\.0006878, inf\) m .*about 602580 beads, more than 50000"),
+])
+def test_implausible_geometry_is_refused_before_building(kwargs, match):
+    """A segment wider than long, a sleeve of more than 25 bead diameters or of more than
+    50000 beads is refused at once (``sleeve_thickness=0.2`` used to build for 471 s and
+    then diverge)."""
+    with pytest.raises(ValueError, match=match):
+        SegmentConfig(**kwargs)
+
+
+def test_every_shipped_and_tested_geometry_stays_valid():
+    from jamgym.optimize import SPACE
+
+    configs = [SegmentConfig(), SegmentConfig.proposal(), SegmentConfig(dim=3),
+               SegmentConfig(dim=3, mass_scaling=1.0),
+               SegmentConfig(dim=3, length=0.06, n_core=7, packing_fraction=0.5),
+               SegmentConfig(sleeve=False, membrane=False),
+               SegmentConfig(sleeve=False, length=0.15, core_radius=1e-3)]
+    corners = [{k: (d.low, d.high)[(q >> i) & 1] for i, (k, d) in enumerate(SPACE.items())}
+               for q in range(2 ** len(SPACE))]
+    # the design space's corners that fit one bead diameter (the others were refused before)
+    configs += [SegmentConfig(**c) for c in corners
+                if c["sleeve_thickness"] >= 2.4 * c["bead_radius"]]
+    assert len(configs) > 7 + 8
+    assert all(2 * c.outer_radius <= c.length for c in configs)
