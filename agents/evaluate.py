@@ -61,9 +61,18 @@ def make_agent(agent: Any, env: Any, *, model: str | None = None,
     if agent == "ppo":
         if model is None:
             raise ValueError("agent 'ppo' needs a model: a run directory or a model .zip")
-        from agents.train import load_policy  # torch is only needed here
+        # torch is only needed here
+        from agents.train import env_spaces_of, load_policy, space_mismatch
 
-        return load_policy(model, env=env)
+        policy = load_policy(model, env=env)
+        env_spaces = (getattr(env, "single_observation_space", None) or env.observation_space,
+                      getattr(env, "single_action_space", None) or env.action_space)
+        inner = getattr(policy, "policy", policy)  # a residual policy's own PPO policy
+        mine = env_spaces_of(inner.observation_space, inner.action_space, inner is not policy)
+        differs = space_mismatch(mine, env_spaces)
+        if differs:
+            raise ValueError(f"model={str(model)!r} does not fit this env: {differs}")
+        return policy
     from agents.controllers import make_controller
 
     return make_controller(agent, env, **(params or {}))
@@ -558,14 +567,16 @@ def _run(args: argparse.Namespace) -> int:
     # the training command's parsers (no torch)
     from agents.train import ENV_ID, parse_env_kwargs, run_config
 
+    cfg = run_config(args.model) if args.model is not None else None
     env_id = args.env
     if env_id is None:  # a trained policy's own env, else the default
-        cfg = run_config(args.model) if args.model is not None else None
         env_id = (cfg or {}).get("env_id", ENV_ID)
     try:
         env_kwargs = parse_env_kwargs(args.env_kwargs, env_id)
     except (TypeError, ValueError) as err:
         raise SystemExit(f"jamgym evaluate: --env-kwargs: {err}") from None
+    if "ppo" in agents:  # before building any env (a 3D one takes a minute)
+        _check_model_fits(args, env_id, env_kwargs, cfg)
     params = json.loads(args.params) if args.params else {}
     if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
         raise SystemExit("--params must be a JSON object {agent: {parameter: value}}")
@@ -592,6 +603,27 @@ def _run(args: argparse.Namespace) -> int:
                              expected=args.expected)
             print(f"wrote {p}")
     return 0
+
+
+def _check_model_fits(args: argparse.Namespace, env_id: str, env_kwargs: dict[str, Any],
+                      cfg: dict[str, Any] | None) -> None:
+    """An argparse error (exit status 2) unless the --model policy's observation and action
+    spaces are those of ``env_id`` with ``env_kwargs``: checked without building the env."""
+    from agents.train import _env_class, policy_spaces, space_mismatch
+
+    try:
+        policy = policy_spaces(args.model)
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        args._parser.error(f"--model {args.model}: {err}")
+    differs = space_mismatch(policy, _env_class(env_id).spaces_for(**env_kwargs))
+    if differs:
+        trained = (cfg or {}).get("env_id")
+        on = f" (trained on {trained}" + (f" with env_kwargs {cfg.get('env_kwargs')}"
+                                           if cfg and cfg.get("env_kwargs") else "") + ")" \
+            if trained else ""
+        args._parser.error(f"--model {args.model}{on} does not fit --env {env_id}"
+                           + (" with these --env-kwargs" if args.env_kwargs else "")
+                           + f": {differs}")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -629,4 +661,4 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", action="store_true", help="PNG of the first episode per agent")
     p.add_argument("--video", action="store_true", help="GIF of the first episode per agent")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_run, _parser=p)

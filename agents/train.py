@@ -1174,20 +1174,7 @@ def load_policy(path: str | os.PathLike, device: str = "cpu", env: Any = None) -
     built for ``env`` (the env or vector env it will run on: required then)."""
     from stable_baselines3 import PPO
 
-    p = Path(path)
-    if p.is_dir():
-        found = [p / "best_model.zip", p / "last_model.zip"]
-        ckpts = _checkpoints(p)
-        if ckpts:
-            found.append(_ckpt_model(p, ckpts[-1][0]))
-        model_path = next((f for f in found if f.is_file()), None)
-        if model_path is None:
-            raise FileNotFoundError(f"{str(p)!r} holds no best_model.zip, last_model.zip or "
-                                    "checkpoint: not a (started) training run directory")
-    elif p.is_file() and p.suffix == ".zip":
-        model_path = p
-    else:
-        raise FileNotFoundError(f"path={str(p)!r} is neither a run directory nor a model .zip")
+    model_path = _model_file(path)
     stats_path = _stats_for(model_path)
     with stats_path.open("rb") as f:
         vec_normalize = pickle.load(f)
@@ -1206,6 +1193,60 @@ def load_policy(path: str | os.PathLike, device: str = "cpu", env: Any = None) -
     space = getattr(env, "single_action_space", None) or env.action_space
     controller = make_controller(residual["controller"], env, **residual["params"])
     return ResidualPolicy(policy, controller, residual["scale"], space)
+
+
+def _model_file(path: str | os.PathLike) -> Path:
+    """The model .zip that :func:`load_policy` loads for ``path``."""
+    p = Path(path)
+    if p.is_dir():
+        found = [p / "best_model.zip", p / "last_model.zip"]
+        ckpts = _checkpoints(p)
+        if ckpts:
+            found.append(_ckpt_model(p, ckpts[-1][0]))
+        model_path = next((f for f in found if f.is_file()), None)
+        if model_path is None:
+            raise FileNotFoundError(f"{str(p)!r} holds no best_model.zip, last_model.zip or "
+                                    "checkpoint: not a (started) training run directory")
+    elif p.is_file() and p.suffix == ".zip":
+        model_path = p
+    else:
+        raise FileNotFoundError(f"path={str(p)!r} is neither a run directory nor a model .zip")
+    return model_path
+
+
+def policy_spaces(path: str | os.PathLike) -> tuple[Any, Any]:
+    """(observation space, action space in the env's units) of the policy that
+    :func:`load_policy` loads for ``path``, read from the model file alone."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    data, _, _ = load_from_zip_file(_model_file(path), device="cpu", load_data=True)
+    act = data.get("jamgym_env_action_space") or data["action_space"]
+    return env_spaces_of(data["observation_space"], act,
+                         data.get("jamgym_residual") is not None)
+
+
+def env_spaces_of(observation_space: Any, action_space: Any, residual: bool
+                  ) -> tuple[Any, Any]:
+    """The env (observation, action) spaces a policy with these spaces runs on: a residual
+    policy observes the env's observation followed by its controller's action."""
+    if not residual:
+        return observation_space, action_space
+    from gymnasium import spaces
+
+    k = observation_space.shape[0] - action_space.shape[0]
+    return spaces.Box(observation_space.low[:k], observation_space.high[:k],
+                      dtype=observation_space.dtype), action_space
+
+
+def space_mismatch(policy: tuple[Any, Any], env: tuple[Any, Any]) -> str | None:
+    """What differs between a policy's (observation, action) spaces and an env's, or
+    ``None``: shapes (and dtypes) of each."""
+    out = []
+    for what, a, b in zip(("observation", "action"), policy, env, strict=True):
+        if a.shape != b.shape or a.dtype != b.dtype:
+            out.append(f"{what} space: the policy's has shape {a.shape} ({a.dtype}), the "
+                       f"env's {b.shape} ({b.dtype})")
+    return "; ".join(out) or None
 
 
 # ====================================================================== command line

@@ -358,26 +358,12 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._frame = self._make_frame()  # world -> rest-frame columns (s, n) / (s, n1, n2)
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._period)}
 
-        n = cfg.n_core - 1
-        d = cfg.dim
+        self.observation_structure, self.observation_space, self.action_space = \
+            self._layout(cfg, self.observe_payload)
+        self._obs_low = self.observation_space.low
+        self._obs_high = self.observation_space.high
         n_act = self._n_action
-        sizes = [("positions", d * n, -POSITION_BOUND, POSITION_BOUND),
-                 ("velocities", d * n, -VELOCITY_BOUND, VELOCITY_BOUND),
-                 ("vacuum", 1, 0.0, 1.0), ("last_action", n_act, 0.0, 1.0),
-                 ("target", d * n, -POSITION_BOUND, POSITION_BOUND), ("time", 1, 0.0, 1.0)]
-        if self.observe_payload:
-            sizes.append(("payload", 1, 0.0, 1.0))
-        self.observation_structure: dict[str, slice] = {}
-        lo, hi, k = [], [], 0
-        for name, size, a, b in sizes:
-            self.observation_structure[name] = slice(k, k + size)
-            lo += [a] * size
-            hi += [b] * size
-            k += size
-        self._obs_low = np.array(lo, dtype=np.float32)
-        self._obs_high = np.array(hi, dtype=np.float32)
-        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
-        self.action_space = spaces.Box(0.0, 1.0, (n_act,), dtype=np.float32)
+        d = cfg.dim
 
         self._c_max = (ERROR_CAP * (self.shape_weight + self.payload_weight)
                        + self.actuation_weight + self.vacuum_weight)
@@ -397,6 +383,47 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_info: dict[str, Any] = {}
         self._base = np.zeros(d)
 
+    # ------------------------------------------------------------------ spaces
+    @classmethod
+    def _n_action_for(cls, cfg: SegmentConfig) -> int:
+        """Entries of the action for a segment of ``cfg``."""
+        return 2
+
+    @classmethod
+    def _layout(cls, cfg: SegmentConfig, observe_payload: bool
+                ) -> tuple[dict[str, slice], spaces.Box, spaces.Box]:
+        """(observation structure, observation space, action space) for ``cfg``."""
+        n = cfg.n_core - 1
+        d = cfg.dim
+        n_act = cls._n_action_for(cfg)
+        sizes = [("positions", d * n, -POSITION_BOUND, POSITION_BOUND),
+                 ("velocities", d * n, -VELOCITY_BOUND, VELOCITY_BOUND),
+                 ("vacuum", 1, 0.0, 1.0), ("last_action", n_act, 0.0, 1.0),
+                 ("target", d * n, -POSITION_BOUND, POSITION_BOUND), ("time", 1, 0.0, 1.0)]
+        if observe_payload:
+            sizes.append(("payload", 1, 0.0, 1.0))
+        structure: dict[str, slice] = {}
+        lo, hi, k = [], [], 0
+        for name, size, a, b in sizes:
+            structure[name] = slice(k, k + size)
+            lo += [a] * size
+            hi += [b] * size
+            k += size
+        obs = spaces.Box(np.array(lo, dtype=np.float32), np.array(hi, dtype=np.float32),
+                         dtype=np.float32)
+        return structure, obs, spaces.Box(0.0, 1.0, (n_act,), dtype=np.float32)
+
+    @classmethod
+    def spaces_for(cls, config: SegmentConfig | None = None, observe_payload: bool = False,
+                   **_other: Any) -> tuple[spaces.Box, spaces.Box]:
+        """(observation space, action space) of the env these arguments make, without
+        building its segment (the other arguments do not change the spaces)."""
+        cfg = SegmentConfig(dim=cls._DIM) if config is None else config
+        if not isinstance(cfg, SegmentConfig):
+            raise TypeError(f"config must be a jamgym.SegmentConfig, got {type(cfg).__name__}")
+        _, obs, act = cls._layout(cfg, bool(observe_payload))
+        return obs, act
+
     # ------------------------------------------------------------------ dimension hooks
     # (overridden by envs.jam_segment3d.JamSegment3DEnv)
     @property
@@ -409,7 +436,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def _n_action(self) -> int:
-        return 2
+        return self._n_action_for(self.config)
 
     def _make_frame(self) -> np.ndarray:
         return np.stack([self._axis, self._nrm], axis=1)

@@ -233,9 +233,9 @@ class JamSegment3DEnv(JamSegmentEnv):
         """Number of tendons ``K`` (the action has ``1 + K`` entries)."""
         return len(self.config.tendon_angles)
 
-    @property
-    def _n_action(self) -> int:
-        return 1 + self.n_tendons
+    @classmethod
+    def _n_action_for(cls, cfg: SegmentConfig) -> int:
+        return 1 + len(cfg.tendon_angles)
 
     def _make_frame(self) -> np.ndarray:
         return self.segment.frame.T  # columns: axis, n1, n2

@@ -121,3 +121,66 @@ def test_paired_differences_against_a_hand_computed_example():
                                          "seeds": [9, 1, 2, 3]}})
     with pytest.raises(ValueError, match="reference='foo' is not one of"):
         paired_differences(res, "foo")
+
+
+def _foreign_model(tmp_path, obs_size: int = 187, n_act: int = 5):
+    """A PPO policy (untrained) for an env of other spaces (the default 3D env's), saved
+    with its statistics as a training run saves them."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    class Other(gym.Env):
+        observation_space = gym.spaces.Box(-2.0, 2.0, (obs_size,), np.float32)
+        action_space = gym.spaces.Box(0.0, 1.0, (n_act,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(obs_size, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(obs_size, np.float32), 0.0, False, True, {}
+
+    venv = VecNormalize(DummyVecEnv([Other]))
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=8,
+                policy_kwargs={"net_arch": [4]}, device="cpu")
+    model.save(tmp_path / "model.zip")
+    venv.save(tmp_path / "vecnormalize.pkl")
+    return tmp_path / "model.zip"
+
+
+def test_evaluate_ppo_refuses_a_model_of_another_env_before_building_it(tmp_path, capsys,
+                                                                       monkeypatch):
+    """The command line compares the model's spaces with the env's (from the arguments
+    alone: no env is built) and fails as argparse does (exit status 2), naming both."""
+    path = _foreign_model(tmp_path)
+    import envs.vector
+
+    def no_env(*args, **kwargs):
+        raise AssertionError("an env was built")
+
+    monkeypatch.setattr(envs.vector, "make_vector_env", no_env)
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "--agent", "ppo", "--model", str(path), "--env", "JamSegment-v0",
+              "--episodes", "1", "--no-progress", "--out", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "usage:" in err and "does not fit --env JamSegment-v0" in err, err
+    assert "observation space: the policy's has shape (187,) (float32), the env's (124,)" in err
+    assert "action space: the policy's has shape (5,) (float32), the env's (2,)" in err
+    monkeypatch.undo()
+    # the library path checks too, before running an episode
+    with pytest.raises(ValueError, match=r"does not fit this env: observation space: .*\(187,\)"):
+        evaluate("ppo", 1, 0, KW, progress=False, model=str(path))
+
+
+def test_env_spaces_for_match_the_built_envs():
+    from envs.jam_segment import JamSegmentEnv
+    from envs.jam_segment3d import JamSegment3DEnv
+    from jamgym import SegmentConfig
+
+    assert [s.shape for s in JamSegmentEnv.spaces_for()] == [(124,), (2,)]
+    assert [s.shape for s in JamSegmentEnv.spaces_for(observe_payload=True)] == [(125,), (2,)]
+    assert [s.shape for s in JamSegment3DEnv.spaces_for()] == [(187,), (5,)]
+    cfg = SegmentConfig(sleeve=False, membrane=False, n_core=11)
+    env = JamSegmentEnv(cfg, **KW)
+    assert JamSegmentEnv.spaces_for(cfg, **KW) == (env.observation_space, env.action_space)
