@@ -41,9 +41,10 @@ class JamSegmentVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`envs.jam_segment.JamSegmentEnv` (same arguments).
 
     Arguments: ``num_envs`` (>= 1), ``autoreset_mode`` (a Gymnasium ``AutoresetMode`` or its
-    value), ``max_episode_steps`` (the registered time limit, applied as Gymnasium's
+    value), ``max_episode_steps`` (an extra time limit, applied as Gymnasium's
     ``TimeLimit`` wrapper would: truncation once a sub-environment has taken that many
-    steps; ``None``: only the env's own ``episode_length``), ``copy`` (return copies of
+    steps; ``None``, the default and what the registered ids pass: only the env's own
+    ``episode_length``), ``copy`` (return copies of
     the observation batch), and every :class:`JamSegmentEnv` keyword argument.
 
     ``reset(seed=s)`` seeds sub-environment ``i`` with ``s + i`` (a list gives one seed
@@ -271,8 +272,8 @@ def make_vector_env(num_envs: int, *, autoreset_mode: str | AutoresetMode =
                     AutoresetMode.NEXT_STEP, env_id: str = "JamSegment-v0",
                     **env_kwargs: Any) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``env_id`` (``"JamSegment-v0"`` or ``"JamSegment3D-v0"``; same
-    kwargs), the native batched vector env with the registered time limit (as
-    ``gymnasium.make_vec``).
+    kwargs), the native batched vector env (as ``gymnasium.make_vec``; episodes end after
+    ``episode_length`` steps, the ids register no other time limit).
 
     ``autoreset_mode``: Gymnasium's ``AutoresetMode`` (``NEXT_STEP`` default, or
     ``SAME_STEP``: the returned observation of a finished env is the first of its next
