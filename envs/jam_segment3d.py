@@ -220,7 +220,7 @@ class JamSegment3DEnv(JamSegmentEnv):
             segment_seed=segment_seed, observe_payload=observe_payload,
             lateral_load_range=lateral_load_range, conditioning_cycles=conditioning_cycles,
             render_mode=render_mode)
-        self._kwargs = kwargs  # pickling rebuilds from this class's own arguments
+        self._kwargs = kwargs  # this class's own arguments
 
     # ------------------------------------------------------------------ hooks
     @property
@@ -234,9 +234,9 @@ class JamSegment3DEnv(JamSegmentEnv):
         """Number of tendons ``K`` (the action has ``1 + K`` entries)."""
         return len(self.config.tendon_angles)
 
-    @property
-    def _n_action(self) -> int:
-        return 1 + self.n_tendons
+    @classmethod
+    def _n_action_for(cls, cfg: SegmentConfig) -> int:
+        return 1 + len(cfg.tendon_angles)
 
     def _make_frame(self) -> np.ndarray:
         return self.segment.frame.T  # columns: axis, n1, n2

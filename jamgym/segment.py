@@ -36,16 +36,23 @@ length). Gravity acts with the true masses even when ``mass_scaling`` inflates i
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
 from . import detmath as _dm
-from ._checks import check_choice, check_int, check_real
+from ._checks import as_vector, check_bool, check_choice, check_int, check_real
 from .config import ContactModel
 from .world import World
 
 __all__ = ["SegmentConfig", "Segment"]
+
+
+#: most bead diameters across a packed sleeve (the default sleeves hold two)
+MAX_BEAD_LAYERS = 25
+#: most beads in a packed sleeve (estimated; the default 3D sleeve holds about 600: the
+#: cost of a step grows linearly with them)
+MAX_BEADS = 50_000
 
 
 @dataclass(frozen=True)
@@ -208,8 +215,11 @@ class SegmentConfig:
 
     def __post_init__(self) -> None:
         c = "SegmentConfig."
-        if self.dim not in (2, 3) or isinstance(self.dim, bool):
-            raise ValueError(f"{c}dim={self.dim!r} must be 2 (planar) or 3")
+        if isinstance(self.dim, bool) or not isinstance(self.dim, (int, np.integer)) or \
+                self.dim not in (2, 3):
+            raise ValueError(f"{c}dim={self.dim!r} must be the integer 2 (planar) or 3")
+        for name in ("core_bending", "sleeve", "membrane", "membrane_hoop"):
+            check_bool(c + name, getattr(self, name))
         d = self.dim
         # fields left None and filled with this dimension's default (with_ re-derives them
         # when the dimension changes)
@@ -301,8 +311,56 @@ class SegmentConfig:
                     f"{c}sleeve_thickness={self.sleeve_thickness!r} must be at least one bead "
                     f"diameter ({2 * self.bead_radius * (1 + self.bead_radius_spread):.4g} m) "
                     "for bead_layout='packed'")
+        self._check_geometry()
+
+    def _check_geometry(self) -> None:
+        """Plausibility of the geometry: a segment no wider than it is long, a sleeve of at
+        most ``MAX_BEAD_LAYERS`` bead diameters and ``MAX_BEADS`` beads."""
+        c = "SegmentConfig."
+        outer = self.outer_radius
+        if 2.0 * outer > self.length:
+            rest = outer - self.sleeve_thickness  # core, membrane and its nodes
+            packed = self.sleeve and (self.bead_layout == "packed" or self.membrane)
+            if packed and rest < 0.5 * self.length:
+                raise ValueError(
+                    f"{c}sleeve_thickness={self.sleeve_thickness!r} is outside the valid range "
+                    f"(0, {0.5 * self.length - rest:.4g}] m for core_radius="
+                    f"{self.core_radius!r}: the outer diameter (2 x {outer:.4g} m, core_radius "
+                    f"+ sleeve_thickness + membrane) must not exceed length={self.length!r}")
+            raise ValueError(
+                f"{c}core_radius={self.core_radius!r}: the outer diameter (2 x {outer:.4g} m"
+                f"{', with the sleeve' if self.sleeve else ''}) must not exceed "
+                f"length={self.length!r}; valid range of core_radius: (0, "
+                f"{max(0.5 * self.length - (outer - self.core_radius), 0.0):.4g}] m")
+        if not (self.sleeve and self.bead_layout == "packed"):
+            return
+        rb, t = self.bead_radius, self.sleeve_thickness
+        if t > 2.0 * MAX_BEAD_LAYERS * rb:
+            raise ValueError(
+                f"{c}sleeve_thickness={t!r} is outside the valid range [{2 * rb:.4g}, "
+                f"{2 * MAX_BEAD_LAYERS * rb:.4g}] m: at most {MAX_BEAD_LAYERS} bead diameters "
+                f"(bead_radius={rb!r})")
+        beads = self.estimated_beads
+        if beads > MAX_BEADS:
+            rb_min = rb * (beads / MAX_BEADS) ** (1.0 / self.dim)
+            raise ValueError(
+                f"{c}bead_radius={rb!r} is outside the valid range [{rb_min:.4g}, inf) m for "
+                f"sleeve_thickness={t!r} and length={self.length!r}: the sleeve would hold "
+                f"about {beads:.0f} beads, more than {MAX_BEADS}")
 
     # ----------------------------------------------------------------- derived quantities
+    @property
+    def estimated_beads(self) -> float:
+        """Beads a packed sleeve of this geometry holds at ``packing_fraction`` (estimate:
+        sleeve area (2D, both strips) or volume (3D) over the mean bead's)."""
+        rm = self.membrane_node_radius_m
+        span = max(self.length - 2.0 * rm, 0.0)
+        t, rb, rc = self.sleeve_thickness, self.bead_radius, self.core_radius
+        if self.dim == 2:
+            return 2.0 * span * t * self.packing_fraction / (math.pi * rb**2)
+        shell = math.pi * ((rc + t) ** 2 - rc**2) * span
+        return shell * self.packing_fraction / (4.0 / 3.0 * math.pi * rb**3)
+
     @property
     def dx(self) -> float:
         """Rest spacing of core nodes, m."""
@@ -1163,13 +1221,58 @@ class Segment:
         """Full state (restoring it replays the same trajectory bit for bit)."""
         return {"world": self.world.get_state(), "vacuum": self._vacuum,
                 "tip_force": self._tip_force.copy(), "payload": self._payload,
-                "tendon": self._tendon_tension, "tensions": self._tensions.copy()}
+                "tendon": self._tendon_tension, "tensions": self._tensions.copy(),
+                "config": self.config, "seed": self.seed, "n": self.world.n}
+
+    def check_state(self, state: dict) -> None:
+        """Raise (``TypeError``/``ValueError``, naming what differs) unless ``state`` is a
+        :meth:`get_state` of a segment of the same configuration and packing seed, with
+        the same particle count (its world state checked by :meth:`World.check_state`).
+        Changes nothing."""
+        if not isinstance(state, dict):
+            raise TypeError(f"state must be a dict from Segment.get_state(), got "
+                            f"{type(state).__name__}")
+        keys = ("world", "vacuum", "tip_force", "payload", "tendon", "tensions", "config",
+                "seed", "n")
+        missing = [k for k in keys if k not in state]
+        if missing:
+            raise ValueError(f"state lacks {missing}: not a Segment.get_state() of this jamgym")
+        if state["config"] != self.config:
+            theirs, mine = state["config"], self.config
+            if isinstance(theirs, SegmentConfig):
+                diff = [f"{f.name}={getattr(theirs, f.name)!r} (this segment: "
+                        f"{getattr(mine, f.name)!r})" for f in fields(mine)
+                        if getattr(theirs, f.name) != getattr(mine, f.name)]
+            else:
+                diff = [f"a {type(theirs).__name__}, not a SegmentConfig"]
+            raise ValueError("state['config'] is another segment's configuration: "
+                             + ", ".join(diff))
+        if state["seed"] != self.seed:
+            raise ValueError(f"state['seed']={state['seed']!r} (packing seed) does not match "
+                             f"this segment's seed={self.seed}")
+        if state["n"] != self.world.n:
+            raise ValueError(f"state['n']={state['n']!r} particles does not match this "
+                             f"segment's {self.world.n}")
+        self.world.check_state(state["world"])
+        if len(state["world"]["_x"]) != self.world.n:
+            raise ValueError(f"state['world'] has {len(state['world']['_x'])} particles, this "
+                             f"segment {self.world.n}")
+        check_real("state['vacuum']", state["vacuum"], 0.0, 1.0)
+        check_real("state['payload']", state["payload"], 0.0, None)
+        check_real("state['tendon']", state["tendon"], 0.0, None)
+        as_vector("state['tip_force']", state["tip_force"], self._dim)
+        t = np.asarray(state["tensions"], dtype=np.float64)
+        if t.shape != self._tensions.shape or not np.isfinite(t).all():
+            raise ValueError(f"state['tensions'] must be {len(self._tensions)} finite "
+                             f"tensions, got shape {t.shape}")
 
     def set_state(self, state: dict) -> None:
-        """Restore a state from :meth:`get_state`."""
+        """Restore a state from :meth:`get_state` (checked first by :meth:`check_state`:
+        a refused state leaves the segment unchanged)."""
+        self.check_state(state)
         self.world.set_state(state["world"])
         self._vacuum = state["vacuum"]
         self._tip_force = state["tip_force"].copy()
         self._payload = state["payload"]
         self._tendon_tension = state["tendon"]
-        self._tensions[:] = state.get("tensions", self._tendon_tension)
+        self._tensions[:] = state["tensions"]

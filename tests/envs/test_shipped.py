@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 import jamgym
-from envs import jam_segment as js
 from envs import shipped
 from jamgym import kernels
 
