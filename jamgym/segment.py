@@ -553,6 +553,13 @@ class Segment:
                          for a in self.tendon_anchors]
         self._dt = cfg.dt if cfg.dt is not None else cfg.dt_safety * self.stable_dt_bound()
         bound = self.stable_dt_bound()
+        if cfg.damping_rate > 0 and self._dt > cfg.dt_safety * 2.0 / cfg.damping_rate:
+            raise ValueError(
+                f"SegmentConfig.damping_rate={cfg.damping_rate:g} 1/s with dt={self._dt:g} s "
+                f"exceeds the stable bound of the damping: dt must be <= dt_safety "
+                f"({cfg.dt_safety:g}) x 2 / damping_rate = "
+                f"{cfg.dt_safety * 2.0 / cfg.damping_rate:.4g} s (damping_rate * dt <= "
+                f"{2.0 * cfg.dt_safety:.3g})")
         if self._dt > cfg.dt_safety * bound:
             raise ValueError(
                 f"SegmentConfig.dt={self._dt:g} s exceeds the stable bound: it must be <= "
@@ -888,7 +895,8 @@ class Segment:
         ``omega_max`` and ``gamma_max``; the bound is ``2/omega (sqrt(1 + zeta^2) - zeta)``
         with ``zeta = gamma / (2 omega)`` (the damped-oscillator bound). Bending modes use
         ``k ~ 16 EI / dx^3``; contacts the world's bound at full vacuum
-        (:attr:`World.critical_dt`). The smallest wins.
+        (:attr:`World.critical_dt`); the background damping ``2 / damping_rate``. The
+        smallest wins.
         """
         cfg = self.config
         w = self.world
@@ -920,6 +928,8 @@ class Segment:
         w.contact = cfg.contact_model_at(1.0)
         bounds.append(w.critical_dt)
         w.contact = saved
+        if cfg.damping_rate > 0:  # background damping, explicit: stable for rate dt <= 2
+            bounds.append(2.0 / cfg.damping_rate)
         return min(bounds)
 
     # ------------------------------------------------------------------ loads

@@ -68,13 +68,17 @@ class World:
         dt_safety: fraction of the critical time step that ``dt`` may reach, in (0, 1].
         sort: reorder particles by cell at each rebuild (faster for large systems).
         max_speed: a particle faster than this (m/s) counts as a diverged simulation
-            (:class:`SimulationError`); default: only non-finite values do.
+            (:class:`SimulationError`); default: only non-finite values and speeds above
+            :attr:`RUNAWAY_SPEED` do.
         parallel: use the multi-core kernels (``prange``; bit-identical results for any
             thread count). ``None`` chooses them when Numba has more than one thread and
             there are at least ``PARALLEL_MIN_PARTICLES`` particles.
     """
 
     PARALLEL_MIN_PARTICLES = 2000
+    #: m/s: the speed of light; a particle faster than this has diverged, whatever
+    #: ``max_speed`` says (a runaway stays finite for many steps before it overflows)
+    RUNAWAY_SPEED = 299_792_458.0
 
     def __init__(self, dim: int = 3, dt: float = 1e-5, gravity: Sequence[float] | None = None,
                  contact: ContactModel | None = None, integrator: str = "euler",
@@ -583,6 +587,7 @@ class World:
     def damping_rate(self, value: float) -> None:
         self._bscal[1] = check_real("damping_rate", value, 0.0, None)
         self._have_forces = False
+        self._dt_checked = False
 
     def add_tendon(self, node: int, anchor) -> int:
         """A tendon pulling particle ``node`` toward the fixed point ``anchor`` (m) with the
@@ -991,6 +996,12 @@ class World:
                 raise ValueError(
                     f"periodic[{a}] box length {self._period[a]:g} m is below twice the pair "
                     f"cutoff 2 r_max + skin = {cut:g} m (minimum image needs >= {2 * cut:g})")
+        rate = self.damping_rate
+        if rate * self._dt > 2.0:  # explicit damping: v <- v (1 - rate dt) diverges
+            raise ValueError(
+                f"damping_rate={rate:g} 1/s with dt={self._dt:g} s is unstable: "
+                f"damping_rate * dt = {rate * self._dt:.4g} must be <= 2, i.e. "
+                f"dt <= 2 / damping_rate = {2.0 / rate:.4g} s")
         bound = self.stable_dt
         if self._dt > bound:
             raise ValueError(
@@ -1033,7 +1044,8 @@ class World:
             (self._bidx, self._bpar, self._tidx, self._tpar, self._pidx, self._pdepth,
              self._tnode, self._tanchor, self._ttension, self._redge, self._rjoint,
              self._rstate, self._rjpar, self._ptri), self._bscal,
-            np.inf if self._max_speed is None else self._max_speed**2)
+            min(self.RUNAWAY_SPEED, math.inf if self._max_speed is None
+                else self._max_speed)**2)
 
     def _loop_done(self, status, done, bad, nreb, need, start, nbr, hist, rhist,
                    raise_error: bool = True) -> SimulationError | None:
@@ -1050,8 +1062,11 @@ class World:
         if status == _ik.NONFINITE:
             self._have_forces = False
             uid = int(self._ids[bad])
-            what = "became non-finite" if self._max_speed is None else \
-                f"became non-finite or faster than max_speed={self._max_speed:g} m/s"
+            cap = min(self.RUNAWAY_SPEED, math.inf if self._max_speed is None
+                      else self._max_speed)
+            what = "became non-finite or faster than " + (
+                f"max_speed={cap:g} m/s" if cap < self.RUNAWAY_SPEED
+                else f"light ({cap:g} m/s: a runaway)")
             err = SimulationError(
                 f"simulation diverged: particle {uid} {what} at step "
                 f"{self._steps} (t = {self._time:.6g} s); reduce dt (now {self._dt:g} s, "
