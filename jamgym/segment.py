@@ -47,6 +47,16 @@ from .world import World
 __all__ = ["SegmentConfig", "Segment"]
 
 
+#: fields whose default depends on another field (``None`` given: derived from it);
+#: :meth:`SegmentConfig.with_` re-derives them when that field changes
+_DERIVED_FROM: dict[str, tuple[str, ...]] = {
+    "dim": ("axis", "gravity", "packing_fraction", "bead_radius", "sleeve_thickness",
+            "mass_scaling", "tendon_angles"),
+    "sleeve": ("dt_safety", "mass_scaling"),
+}
+_DERIVED = tuple(dict.fromkeys(k for ks in _DERIVED_FROM.values() for k in ks))
+
+
 @dataclass(frozen=True)
 class SegmentConfig:
     """Parameters of a jamming segment, planar or 3D (SI units throughout).
@@ -212,10 +222,8 @@ class SegmentConfig:
         d = self.dim
         # fields left None and filled with this dimension's default (with_ re-derives them
         # when the dimension changes)
-        object.__setattr__(self, "_by_dim", tuple(
-            k for k in ("axis", "gravity", "packing_fraction", "bead_radius",
-                        "sleeve_thickness", "mass_scaling", "tendon_angles")
-            if getattr(self, k) is None))
+        object.__setattr__(self, "_defaulted", tuple(
+            k for k in _DERIVED if getattr(self, k) is None))
         if self.axis is None:
             object.__setattr__(self, "axis", (0.0, -1.0) if d == 2 else (0.0, 0.0, -1.0))
         if self.gravity is None:
@@ -411,11 +419,21 @@ class SegmentConfig:
         return cm
 
     def with_(self, **changes) -> SegmentConfig:
-        """A validated copy with some fields changed. Changing ``dim`` also re-derives the
-        fields that took their dimension's default (axis, gravity, bead size, ...)."""
-        if "dim" in changes and changes["dim"] != self.dim:
-            changes = {**{k: None for k in self._by_dim}, **changes}
-        return replace(self, **changes)
+        """A validated copy with some fields changed. Changing ``dim`` or ``sleeve`` also
+        re-derives the fields that took their default from it (axis, gravity, bead size,
+        ...; ``dt_safety`` and ``mass_scaling`` from ``sleeve``): ``with_(sleeve=False)``
+        gets the bare core's step safety and inertia, as ``SegmentConfig(sleeve=False)``."""
+        defaulted = getattr(self, "_defaulted", ())
+        reset = {k for key, fields in _DERIVED_FROM.items()
+                 if key in changes and changes[key] != getattr(self, key)
+                 for k in fields if k in defaulted}
+        changes = {**{k: None for k in reset}, **changes}
+        new = replace(self, **changes)
+        # fields still at a default keep re-deriving in later copies
+        kept = set(defaulted) - set(changes)
+        object.__setattr__(new, "_defaulted",
+                           tuple(k for k in _DERIVED if k in kept or k in new._defaulted))
+        return new
 
     def to_dict(self) -> dict:
         """Plain dict of the fields (for logs and caches). A planar config leaves out

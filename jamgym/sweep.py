@@ -305,9 +305,24 @@ def _jsonable(obj: Any) -> Any:
         return _jsonable(obj.tolist())
     if isinstance(obj, np.generic):
         return obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return repr(obj)
-    return obj
+    return obj  # NaN and infinities stay floats (JSON's NaN / Infinity tokens)
+
+
+#: how entries cached before NaN was kept a float wrote non-finite values
+_NONFINITE_TEXT = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
+
+
+def _valid_entry(entry: Any) -> bool:
+    """Whether a parsed cache file has the structure :func:`run_sweep` reads: an
+    ``outcome`` with a known ``status``; ``ok`` with its (non-empty) ``result`` values,
+    ``failed`` with its ``error`` text."""
+    if not isinstance(entry, dict) or not isinstance(entry.get("outcome"), dict):
+        return False
+    out = entry["outcome"]
+    if out.get("status") == "ok":
+        res = out.get("result")
+        return isinstance(res, dict) and bool(res) and all(isinstance(k, str) for k in res)
+    return out.get("status") == "failed" and isinstance(out.get("error"), str)
 
 
 def run_task(payload: Mapping, threads: int | None = 1) -> dict:
@@ -351,14 +366,23 @@ class Cache:
         return self.root / f"{key}.json"
 
     def get(self, key: str) -> dict | None:
-        """The cached entry of ``key`` or ``None`` (also for an unreadable file)."""
+        """The cached entry of ``key`` or ``None`` (also for an unreadable file or one
+        without the structure of an entry: it is recomputed)."""
         p = self.path(key)
         if not p.exists():
             return None
         try:
-            return json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError):
+            entry = json.loads(p.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
             return None
+        if not _valid_entry(entry):
+            return None
+        res = entry["outcome"].get("result")
+        if isinstance(res, dict):  # "nan" / "inf" text of older entries: the numbers again
+            for k, v in res.items():
+                if isinstance(v, str) and v in _NONFINITE_TEXT:
+                    res[k] = _NONFINITE_TEXT[v]
+        return entry
 
     def put(self, key: str, entry: Mapping) -> None:
         """Store ``entry`` under ``key``."""
@@ -633,10 +657,19 @@ def write_table(rows: Sequence[Mapping], out: str | os.PathLike,
         import pyarrow.parquet as pq
     except ImportError:
         return paths
-    table = pa.Table.from_pylist([{c: r.get(c) for c in cols} for r in rows])
+    table = pa.table({c: _arrow_column(pa, [r.get(c) for r in rows]) for c in cols})
     paths.append(out / f"{stem}.parquet")
     pq.write_table(table, paths[1])
     return paths
+
+
+def _arrow_column(pa: Any, values: list) -> Any:
+    """One column for pyarrow: its inferred type, else (mixed types, say numbers and
+    text) the values as text, missing values as nulls."""
+    try:
+        return pa.array(values)
+    except (pa.ArrowInvalid, pa.ArrowTypeError, OverflowError):
+        return pa.array([None if v is None else str(v) for v in values], type=pa.string())
 
 
 def read_table(path: str | os.PathLike) -> list[dict]:
@@ -710,6 +743,9 @@ def run_sweep(points: Sequence[Mapping], seeds: Iterable[int] = (0,), *,
             n_failed += 1
             continue
         hit = cache.get(t.key) if cache is not None else None
+        if hit is not None and hit["outcome"]["status"] == "ok" and t.measure in MEASURES \
+                and t.measure not in hit["outcome"]["result"]:
+            hit = None  # a built-in measurement's entry without its quantity: recompute
         retry = retry_failed or hit is not None and hit["outcome"].get("transient", False)
         if hit is not None and (hit["outcome"]["status"] == "ok" or not retry):
             rows[t.index] = _row(t, params, hit["outcome"]) | {"cached": True}

@@ -24,3 +24,14 @@ def fake(config, vacuum, seed, log=None, crash_at=None, raise_at=None, interrupt
             interrupt_flag is None or Path(interrupt_flag).exists()):
         raise KeyboardInterrupt
     return {"value": 10.0 * config.friction + vacuum + seed / 100.0, "converged": True}
+
+
+def odd(config, vacuum, seed, nan_at=None, text_at=None):
+    """``value = friction``, NaN at friction ``nan_at`` and the text ``"n/a"`` at
+    ``text_at`` (a measurement whose column mixes numbers, NaN and text)."""
+    value = config.friction
+    if nan_at is not None and config.friction == nan_at:
+        value = float("nan")
+    if text_at is not None and config.friction == text_at:
+        value = "n/a"
+    return {"value": value, "converged": True}
