@@ -8,6 +8,12 @@ import sys
 
 
 def _demo(args: argparse.Namespace) -> int:
+    from agents._cliutil import INPUT_ERRORS, prepare_out, usage_error
+
+    try:
+        prepare_out(args.out, ["granular_demo.png"], overwrite=args.overwrite)
+    except INPUT_ERRORS as err:
+        return usage_error("granular-demo", err)
     from jamgym.demo import granular_demo
 
     summary = granular_demo(out_dir=args.out)
@@ -15,7 +21,22 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+#: the figures ``jamgym figures`` writes per case
+FIGURES = ("fig1_configurations", "fig2_centrelines", "fig3_tip")
+
+
 def _figures(args: argparse.Namespace) -> int:
+    from agents._cliutil import INPUT_ERRORS, prepare_out, usage_error
+    from jamgym._checks import check_int, check_real
+
+    cases = ("proposal", "default") if args.dim == 2 else ("default3d",)
+    try:
+        check_real("--duration", args.duration, 0.0, None, lo_open=True)
+        check_int("--seed", args.seed, 0, None)
+        prepare_out(args.out, [f"{c}_{f}.png" for c in cases for f in FIGURES],
+                    overwrite=args.overwrite)
+    except INPUT_ERRORS as err:
+        return usage_error("figures", err)
     from jamgym.figures import format_table, proposal_figures
 
     rows = proposal_figures(out_dir=args.out, dim=args.dim, duration=args.duration,
@@ -37,9 +58,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dim", type=int, choices=(2, 3), default=2,
                    help="2: the proposal's and the default planar segment; 3: the default "
                         "3D segment (times x sqrt(mass_scaling))")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the figures of an earlier run in --out (default: refuse)")
     p.set_defaults(func=_figures)
     p = sub.add_parser("granular-demo", help="a short granular settling demo (World only)")
     p.add_argument("--out", default="out/demo", help="output folder for PNG files")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the figure of an earlier run in --out (default: refuse)")
     p.set_defaults(func=_demo)
     # the agents' subcommands register themselves (heavy imports stay inside their handlers)
     from agents import evaluate, studies, train

@@ -545,7 +545,12 @@ def record_video(agent: Any, seed: int, path: str | Path,
 
 
 # ---------------------------------------------------------------------- command line
-def _run(args: argparse.Namespace) -> int:
+def _prepare(args: argparse.Namespace) -> dict[str, Any]:
+    """Check every input and output of ``jamgym evaluate`` before any episode runs (raises
+    one of :data:`agents._cliutil.INPUT_ERRORS`); what the run needs."""
+    from agents._cliutil import UsageError, prepare_out
+    from jamgym._checks import check_int
+
     agents: list[str] = []
     for a in args.agent:
         if a == "all":
@@ -554,7 +559,13 @@ def _run(args: argparse.Namespace) -> int:
             agents.append(a)
     agents = list(dict.fromkeys(agents))
     if "ppo" in agents and args.model is None:
-        raise SystemExit("jamgym evaluate: --agent ppo needs --model PATH")
+        raise UsageError("--agent ppo needs --model PATH (a run directory or a model .zip)")
+    if args.model is not None and not Path(args.model).exists():
+        raise UsageError(f"--model {args.model!r} does not exist (a run directory or a "
+                         "model .zip)")
+    check_int("--episodes", args.episodes, 1, None)
+    check_int("--num-envs", args.num_envs, 1, None)
+    check_int("--seed", args.seed, 0, None)
     # the training command's parsers (no torch)
     from agents.train import ENV_ID, parse_env_kwargs, run_config
 
@@ -565,10 +576,52 @@ def _run(args: argparse.Namespace) -> int:
     try:
         env_kwargs = parse_env_kwargs(args.env_kwargs, env_id)
     except (TypeError, ValueError) as err:
-        raise SystemExit(f"jamgym evaluate: --env-kwargs: {err}") from None
-    params = json.loads(args.params) if args.params else {}
+        raise UsageError(f"--env-kwargs: {err}") from None
+    try:
+        params = json.loads(args.params) if args.params else {}
+    except json.JSONDecodeError as err:
+        raise UsageError(f"--params {args.params!r} is not valid JSON: {err}") from None
     if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
-        raise SystemExit("--params must be a JSON object {agent: {parameter: value}}")
+        raise UsageError(f"--params {args.params!r} must be a JSON object "
+                         "{agent: {parameter: value}}")
+    unknown = [k for k in params if k not in agents]
+    if unknown:
+        raise UsageError(f"--params names {', '.join(map(repr, unknown))}, not an evaluated "
+                         f"agent ({', '.join(map(repr, agents))})")
+    files = ["results.json", "results.csv"]
+    files += [f"episode_{n}.png" for n in agents] if args.plot else []
+    files += [f"episode_{n}.gif" for n in agents] if args.video else []
+    out = prepare_out(args.out, files, overwrite=args.overwrite)
+    # the env and every agent once, so that a bad config or controller parameter is an
+    # input error now, not a traceback after the other agents' episodes
+    from envs.vector import make_vector_env
+
+    try:
+        venv = make_vector_env(1, env_id=env_id, **env_kwargs)
+    except (TypeError, ValueError) as err:
+        raise UsageError(f"--env-kwargs: {err}") from None
+    try:
+        for name in agents:
+            try:
+                make_agent(name, venv, model=args.model, params=params.get(name))
+            except (TypeError, ValueError) as err:
+                what = "--model" if name == "ppo" else f"--params for {name!r}"
+                raise UsageError(f"{what}: {err}") from None
+    finally:
+        venv.close()
+    return {"agents": agents, "env_id": env_id, "env_kwargs": env_kwargs, "params": params,
+            "out": out}
+
+
+def _run(args: argparse.Namespace) -> int:
+    from agents._cliutil import INPUT_ERRORS, usage_error
+
+    try:
+        plan = _prepare(args)
+    except INPUT_ERRORS as err:
+        return usage_error("evaluate", err)
+    agents, env_id, env_kwargs, params = (plan[k] for k in ("agents", "env_id", "env_kwargs",
+                                                            "params"))
     results = evaluate_agents(agents, args.episodes, args.seed, env_kwargs, args.num_envs,
                               progress=not args.no_progress, model=args.model, params=params,
                               record=args.plot, env_id=env_id,
@@ -578,15 +631,15 @@ def _run(args: argparse.Namespace) -> int:
     print(format_table(results))
     if len(results) > 1:
         print(format_paired(results))
-    jpath, cpath = write_results(results, args.out)
+    jpath, cpath = write_results(results, plan["out"])
     print(f"wrote {jpath} and {cpath}")
     for name, r in results.items():
         if args.plot:
-            p = plot_episode(r["trace"], Path(args.out) / f"episode_{name}.png",
+            p = plot_episode(r["trace"], plan["out"] / f"episode_{name}.png",
                              title=f"{name}, seed {args.seed}")
             print(f"wrote {p}")
         if args.video:
-            p = record_video(name, args.seed, Path(args.out) / f"episode_{name}.gif",
+            p = record_video(name, args.seed, plan["out"] / f"episode_{name}.gif",
                              env_kwargs, model=args.model, params=params.get(name),
                              env_id=env_id, deterministic=args.deterministic,
                              expected=args.expected)
@@ -626,6 +679,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     mode.add_argument("--expected", action="store_true",
                       help="ppo acts with the mean of its clipped Gaussian, E[clip(a)], "
                            "deterministically (not clip(mean))")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the results of an earlier run in --out (default: refuse)")
     p.add_argument("--plot", action="store_true", help="PNG of the first episode per agent")
     p.add_argument("--video", action="store_true", help="GIF of the first episode per agent")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -11,9 +11,13 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import csv
 import math
 import sys
 from collections import defaultdict
+from pathlib import Path
+
+from agents._cliutil import INPUT_ERRORS, UsageError, prepare_out, usage_error
 
 __all__ = ["add_parser", "sweep_main", "optimize_main", "format_summary"]
 
@@ -67,21 +71,99 @@ def format_summary(rows: list[dict], params: list[str], quantity: str) -> str:
     return "\n".join(lines)
 
 
-def sweep_main(args: argparse.Namespace) -> int:
-    """Run ``jamgym sweep``."""
-    from jamgym.sweep import grid, parse_param, read_points, run_sweep
+def _check_workers(args: argparse.Namespace) -> None:
+    """The backend options shared by ``sweep`` and ``optimize``."""
+    import importlib.util
+
+    from jamgym._checks import check_int
+
+    if args.workers is not None:
+        check_int("--workers", args.workers, 1, None)
+    if args.backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise UsageError("--backend ray needs Ray: pip install 'jamgym[sweep]' (or pip "
+                         "install ray)")
+
+
+def _check_measure(name: str) -> None:
+    """``--measure``: a built-in measurement or an importable ``module:function``."""
+    import importlib
+
+    from jamgym.sweep import MEASURES
+
+    if name in MEASURES:
+        return
+    mod, sep, fn = name.partition(":")
+    if not sep or not mod or not fn:
+        raise UsageError(f"--measure {name!r} must be one of {', '.join(MEASURES)} or "
+                         "module:function")
+    try:
+        func = getattr(importlib.import_module(mod), fn, None)
+    except ImportError as err:
+        raise UsageError(f"--measure {name!r}: module {mod!r} cannot be imported: "
+                         f"{err}") from None
+    if not callable(func):
+        raise UsageError(f"--measure {name!r}: {mod!r} has no function {fn!r}")
+
+
+def _prepare_sweep(args: argparse.Namespace) -> dict:
+    """Check every input and output of ``jamgym sweep`` before any task runs."""
+    from jamgym._checks import check_int, check_real
+    from jamgym.sweep import grid, make_tasks, parse_param, read_points
 
     if not args.param and not args.points:
-        raise SystemExit("jamgym sweep: give --param name=lo:hi:n (repeatable) or --points FILE")
+        raise UsageError("give --param name=lo:hi:n (repeatable) or --points FILE")
     params = [parse_param(p) for p in args.param]
     points = grid(params) if params else [{}]
     if args.points:
+        if not Path(args.points).is_file():
+            raise UsageError(f"--points {args.points!r} is not a file")
         listed = read_points(args.points)
         points = [{**q, **p} for q in listed for p in points] if params else listed
+    check_int("--seeds", args.seeds, 1, None)
+    check_int("--first-seed", args.first_seed, 0, None)
+    for flag, value in (("--load", args.load), ("--tip-force", args.tip_force)):
+        if value is not None:
+            check_real(flag, value)
+    if args.payload is not None:
+        check_real("--payload", args.payload, 0.0, None)
+    _check_measure(args.measure)
+    _check_workers(args)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    res = run_sweep(points, seeds, measure=args.measure, measure_kw=_measure_kw(args),
-                    base=_base(args.base), out=args.out, backend=args.backend,
-                    workers=args.workers, address=args.address,
+    base = _base(args.base)
+    tasks = make_tasks(points, seeds, measure=args.measure, measure_kw=_measure_kw(args),
+                       base=base)
+    # rerunning a sweep (to resume it, or with more points or seeds) rewrites its tables
+    # with every earlier row in them; a sweep that would drop earlier rows is refused
+    out = Path(args.out)
+    old = out / "results.csv"
+    keep = True
+    if old.is_file():
+        try:
+            with old.open(newline="") as fh:
+                keys = {r.get("key") for r in csv.DictReader(fh)}
+        except (OSError, UnicodeDecodeError, csv.Error):
+            keys = {None}
+        keep = keys <= {t.key for t in tasks}
+    elif (out / "results.parquet").exists():
+        keep = False
+    prepare_out(out, [] if keep or args.overwrite else ["results.csv", "results.parquet"],
+                overwrite=args.overwrite)
+    if args.cache is not None:
+        prepare_out(args.cache, flag="--cache")
+    return {"points": points, "seeds": seeds, "base": base}
+
+
+def sweep_main(args: argparse.Namespace) -> int:
+    """Run ``jamgym sweep``."""
+    from jamgym.sweep import run_sweep
+
+    try:
+        plan = _prepare_sweep(args)
+    except INPUT_ERRORS as err:
+        return usage_error("sweep", err)
+    res = run_sweep(plan["points"], plan["seeds"], measure=args.measure,
+                    measure_kw=_measure_kw(args), base=plan["base"], out=args.out,
+                    backend=args.backend, workers=args.workers, address=args.address,
                     retry_failed=args.retry_failed, progress=not args.quiet,
                     plot=not args.no_plot, meta={"argv": sys.argv}, cache=args.cache)
     quantity = "stiffness" if args.measure == "stiffness" else (
@@ -95,30 +177,67 @@ def sweep_main(args: argparse.Namespace) -> int:
 
 def _space(items: list[str] | None):
     from jamgym.optimize import Dimension
+    from jamgym.sweep import DESIGN_FIELDS
 
     if not items:
         return None
     space = {}
     for it in items:
         name, _, spec = it.partition("=")
+        name = name.strip()
         parts = spec.split(":")
         if not name or len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] != "log"):
-            raise SystemExit(f"--space {it!r} must look like name=low:high or "
+            raise UsageError(f"--space {it!r} must look like name=low:high or "
                              "name=low:high:log")
+        if name not in DESIGN_FIELDS:
+            raise UsageError(f"--space {it!r}: {name!r} is not a scalar SegmentConfig field "
+                             f"(valid: {', '.join(DESIGN_FIELDS)})")
         try:
-            space[name.strip()] = Dimension(float(parts[0]), float(parts[1]),
-                                            log=len(parts) == 3)
+            space[name] = Dimension(float(parts[0]), float(parts[1]), log=len(parts) == 3)
         except ValueError as err:
-            raise SystemExit(f"--space {it!r}: {err}") from None
+            raise UsageError(f"--space {it!r}: {err}") from None
     return space
+
+
+#: what ``jamgym optimize`` writes in its ``--out`` (besides its cache)
+OPTIMIZE_FILES = ("trials.csv", "trials.parquet", "pareto.csv", "pareto.parquet",
+                  "references.csv", "references.parquet", "optimize.json", "pareto.png")
+
+
+def _prepare_optimize(args: argparse.Namespace) -> dict:
+    """Check every input and output of ``jamgym optimize`` before any design is measured."""
+    import importlib.util
+
+    from jamgym._checks import check_int, check_real
+
+    check_int("--trials", args.trials, 1, None)
+    check_int("--seeds", args.seeds, 1, None)
+    if args.batch is not None:
+        check_int("--batch", args.batch, 1, None)
+    if args.mass_budget is not None:
+        check_real("--mass-budget", args.mass_budget, 0.0, None, lo_open=True)
+    if args.load is not None:
+        check_real("--load", args.load)
+    check_int("--seed", args.seed, 0, None)
+    space = _space(args.space)
+    _check_workers(args)
+    if importlib.util.find_spec("optuna") is None:
+        raise UsageError("jamgym optimize needs Optuna: pip install 'jamgym[sweep]'")
+    # an identical rerun takes its measurements from OUT/cache: --overwrite costs nothing
+    prepare_out(args.out, OPTIMIZE_FILES, overwrite=args.overwrite)
+    return {"space": space}
 
 
 def optimize_main(args: argparse.Namespace) -> int:
     """Run ``jamgym optimize``."""
     from jamgym.optimize import optimize
 
+    try:
+        plan = _prepare_optimize(args)
+    except INPUT_ERRORS as err:
+        return usage_error("optimize", err)
     kw = {} if args.load is None else {"load": args.load}
-    res = optimize(args.trials, space=_space(args.space), mass_budget=args.mass_budget,
+    res = optimize(args.trials, space=plan["space"], mass_budget=args.mass_budget,
                    seeds=range(args.seeds), sampler=args.sampler, batch=args.batch,
                    seed=args.seed, out=args.out, backend=args.backend, workers=args.workers,
                    address=args.address, measure_kw=kw, progress=not args.quiet)
@@ -184,6 +303,9 @@ def add_parser(sub) -> None:
     p.add_argument("--retry-failed", action="store_true",
                    help="recompute tasks whose cached outcome is a failure")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG plots")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the tables of an earlier, different sweep in --out "
+                        "(default: refuse; resuming or extending a sweep needs no flag)")
     _common(p)
     p.set_defaults(func=sweep_main)
 
@@ -201,5 +323,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="sampler seed")
     p.add_argument("--load", type=float, default=None, help="tip load step, N")
     p.add_argument("--out", default="out/optimize", help="output folder")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the results of an earlier run in --out (default: refuse; "
+                        "its measurements stay cached in OUT/cache)")
     _common(p)
     p.set_defaults(func=optimize_main)

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import check_int
 from .segment import Segment, SegmentConfig
 from .sweep import make_backend, run_sweep, write_table
 
@@ -186,9 +187,12 @@ def optimize(n_trials: int = 40, *, space: Mapping[str, Dimension] | None = None
             raise ValueError(f"space: {name!r} is not a SegmentConfig field")
         if not isinstance(dim, Dimension):
             raise TypeError(f"space[{name!r}] must be a Dimension, got {dim!r}")
-    if n_trials < 1:
-        raise ValueError(f"n_trials={n_trials!r} must be >= 1")
-    seeds = [int(s) for s in seeds]
+    check_int("n_trials", n_trials, 1, None)
+    seeds = [check_int(f"seeds[{i}]", s, 0, None) for i, s in enumerate(seeds)]
+    if not seeds:
+        raise ValueError("seeds=[] must hold at least one packing seed")
+    if batch is not None:
+        check_int("batch", batch, 1, None)
     budget = design_mass(base, seeds[0]) if mass_budget is None else float(mass_budget)
     if not budget > 0:
         raise ValueError(f"mass_budget={mass_budget!r} must be > 0 kg")

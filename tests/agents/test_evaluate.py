@@ -95,9 +95,9 @@ def test_cli_all_agents_and_video(tmp_path, capsys):
         assert im.format == "GIF" and im.n_frames == 5  # the reset frame and 4 steps
 
 
-def test_cli_rejects_ppo_without_a_model(tmp_path):
-    with pytest.raises(SystemExit, match="--model"):
-        main(["evaluate", "--agent", "ppo", "--out", str(tmp_path)])
+def test_cli_rejects_ppo_without_a_model(tmp_path, capsys):
+    assert main(["evaluate", "--agent", "ppo", "--out", str(tmp_path)]) == 2
+    assert "jamgym evaluate: error: --agent ppo needs --model" in capsys.readouterr().err
 
 
 def test_paired_differences_against_a_hand_computed_example():
