@@ -65,6 +65,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["train", "load_policy", "resolve_hyperparams", "PolicyPredictor", "TrainConfigError",
+           "TrainInterrupted",
            "run_config", "env_kwargs_of", "plot_learning_curve", "ENV_ID", "EVAL_SEED_BASE",
            "HYPERPARAMS_FILE", "add_parser", "parse_env_kwargs", "ENV_IDS"]
 
@@ -96,6 +97,24 @@ _EPISODE_FIELDS = ["timesteps", "return", "length"]
 
 class TrainConfigError(ValueError):
     """Bad input to :func:`train` (the message names the field, the value and the range)."""
+
+
+class TrainInterrupted(KeyboardInterrupt):
+    """:func:`train` was interrupted (Ctrl-C). ``run_dir``: the run directory; ``step``:
+    the step of its last checkpoint (the interrupt saves one), ``None`` if it has none;
+    the message says how to go on."""
+
+    def __init__(self, run_dir: Path, step: int | None) -> None:
+        self.run_dir, self.step = Path(run_dir), step
+        if step is not None:
+            msg = (f"interrupted; checkpoint at {step} steps in {run_dir}: continue with "
+                   f"--resume {run_dir}")
+        elif (self.run_dir / _CONFIG).is_file():
+            msg = (f"interrupted before the first checkpoint of {run_dir}: nothing to resume; "
+                   f"delete {run_dir} and start the run again, or choose another --out")
+        else:
+            msg = "interrupted before the run started: nothing was saved; start it again"
+        super().__init__(msg)
 
 
 # ====================================================================== hyperparameters
@@ -599,10 +618,17 @@ def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_fr
         out_dir = Path("out") / "runs" / f"ppo_{env_id}_seed{seed}_{stamp}"
     run = Path(out_dir)
     if (run / _CONFIG).exists():
-        raise ValueError(f"out_dir={str(run)!r} already holds a run ({_CONFIG}): resume it "
-                         "with --resume, or choose another --out")
+        if _checkpoints(run):
+            raise ValueError(f"out_dir={str(run)!r} already holds a run ({_CONFIG}): resume "
+                             f"it with --resume {run}, or choose another --out")
+        raise ValueError(f"out_dir={str(run)!r} already holds a run ({_CONFIG}) that stopped "
+                         "before its first checkpoint: nothing to resume; delete it to start "
+                         "again there, or choose another --out")
     if run.exists() and (not run.is_dir() or any(run.iterdir())):
         raise ValueError(f"out_dir={str(run)!r} exists and is not an empty directory")
+    from agents._cliutil import prepare_out
+
+    prepare_out(run, flag="out_dir")  # writable, before any env is built
     return _Plan(run_dir=run, timesteps=hp["n_timesteps"], seed=seed, env_kwargs=kw, hp=hp,
                  env_id=env_id)
 
@@ -618,11 +644,19 @@ def _plan_resume(resume, timesteps, given: dict[str, Any]) -> _Plan:
     if not (run / _CONFIG).is_file():
         raise FileNotFoundError(f"resume={str(run)!r} is not a run directory (no {_CONFIG})")
     cfg = _load_yaml(run / _CONFIG)
+    if not isinstance(cfg, Mapping) or not isinstance(cfg.get("hyperparams"), Mapping) \
+            or "timesteps" not in cfg or "seed" not in cfg:
+        raise ValueError(f"resume={str(run)!r}: {_CONFIG} is not a run's config (it needs "
+                         "hyperparams, timesteps and seed)")
     ckpts = _checkpoints(run)
     if not ckpts:
         raise ValueError(f"resume={str(run)!r} has no checkpoint in {run / _CHECKPOINTS} "
-                         "(one is written every checkpoint_freq steps): nothing to resume "
-                         "from; start a new run")
+                         "(one is written every checkpoint_freq steps and on an interrupt): "
+                         f"nothing to resume from; delete {run} and start the run again "
+                         "there, or start a new run with another --out")
+    from agents._cliutil import prepare_out
+
+    prepare_out(run, flag="resume")  # writable, before any env is built
     step = ckpts[-1][0]
     # keys added since the run began take the values that keep its old behaviour
     hp = _validate({**_ADDED_KEYS, **cfg["hyperparams"]})
@@ -932,6 +966,21 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
             step = plan.resume_step
             import yaml
 
+            # load and check the checkpoint before touching any file of the run
+            try:
+                venv = VecNormalize.load(str(_ckpt_stats(run, step)), train_env)
+                venv.training = True
+                model = PPO.load(_ckpt_model(run, step), env=venv, device=hp["device"])
+                if model.num_timesteps != step:
+                    raise ValueError(f"the model holds num_timesteps={model.num_timesteps}")
+            except Exception as err:  # noqa: BLE001 - any damage: a message that leads on
+                names = ", ".join(p.name for p in (_ckpt_model(run, step), _ckpt_stats(
+                    run, step), run / _CHECKPOINTS / f"state_{step}_steps.json"))
+                raise TrainConfigError(
+                    f"resume={str(run)!r}: the checkpoint at {step} steps cannot be loaded "
+                    f"({type(err).__name__}: {err}); nothing was changed. Delete its files "
+                    f"({names}) in {run / _CHECKPOINTS} to resume from the checkpoint "
+                    "before it") from err
             if plan.timesteps != int(plan.config["timesteps"]):
                 plan.config["timesteps"] = plan.timesteps
                 plan.config["hyperparams"]["n_timesteps"] = plan.timesteps
@@ -940,12 +989,6 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
                 f.write(f"# resumed from checkpoint at {step} steps "
                         f"(target {plan.timesteps}):\n{command}\n")
             _truncate_logs(run, step)
-            venv = VecNormalize.load(str(_ckpt_stats(run, step)), train_env)
-            venv.training = True
-            model = PPO.load(_ckpt_model(run, step), env=venv, device=hp["device"])
-            if model.num_timesteps != step:
-                raise RuntimeError(f"checkpoint {step}: the model holds num_timesteps="
-                                   f"{model.num_timesteps}")
             # new episodes after the interruption: seeds disjoint from every earlier reset
             rs = RESUME_SEED_BASE * (plan.seed + 1) + step
             set_random_seed(rs % (2**32 - 1))
@@ -956,8 +999,23 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
         cb = _run_callback_class()(plan, eval_env, progress, verbose)
         cbs = [cb] + ([] if callback is None else
                       list(callback) if isinstance(callback, Sequence) else [callback])
-        model.learn(total_timesteps=remaining, callback=CallbackList(cbs),
-                    reset_num_timesteps=not resumed, log_interval=1, progress_bar=False)
+        try:
+            model.learn(total_timesteps=remaining, callback=CallbackList(cbs),
+                        reset_num_timesteps=not resumed, log_interval=1, progress_bar=False)
+        except KeyboardInterrupt:
+            # save where the run stands (the model as of its last update, the statistics
+            # and the logs up to now) so that --resume goes on from here
+            if cb.bar is not None:
+                cb.bar.close()
+                cb.bar = None
+            if getattr(cb, "model", None) is None:  # interrupted before learn set it up
+                cb.init_callback(model)
+            cb.num_timesteps = model.num_timesteps
+            if cb.last_ckpt != cb.num_timesteps:
+                cb.checkpoint()
+            if verbose:
+                print(f"interrupted: checkpoint at {cb.num_timesteps} steps saved", flush=True)
+            raise
         # the end: a last evaluation and checkpoint at the final step, the final files
         t = model.num_timesteps
         cb.num_timesteps = t
@@ -1030,7 +1088,14 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
         args = {k: v for k, v in dict(timesteps=timesteps, resume=resume, **given).items()
                 if v is not None}
         command = "agents.train.train(" + ", ".join(f"{k}={v!r}" for k, v in args.items()) + ")"
-    return _run(plan, command, progress, verbose, callback)
+    try:
+        return _run(plan, command, progress, verbose, callback)
+    except KeyboardInterrupt as err:
+        if isinstance(err, TrainInterrupted):
+            raise
+        run = plan.run_dir
+        ckpts = _checkpoints(run) if run.is_dir() else []
+        raise TrainInterrupted(run, ckpts[-1][0] if ckpts else None) from None
 
 
 # ====================================================================== loading a policy
@@ -1241,9 +1306,10 @@ def _cmd_ppo(args: argparse.Namespace) -> int:
     except TrainConfigError as err:
         print(f"jamgym train ppo: error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("\njamgym train ppo: interrupted; continue with --resume RUN_DIR (from its last "
-              "checkpoint)", file=sys.stderr)
+    except KeyboardInterrupt as err:
+        msg = str(err) if isinstance(err, TrainInterrupted) else \
+            "interrupted before the run started: nothing was saved; start it again"
+        print(f"\njamgym train ppo: {msg}", file=sys.stderr)
         return 130
     print(run)
     return 0

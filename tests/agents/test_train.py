@@ -21,7 +21,13 @@ pytest.importorskip("stable_baselines3")
 
 from agents.cli import main  # noqa: E402
 from agents.sb3_vec import GymVecEnvAdapter, make_sb3_vec_env, to_env_action  # noqa: E402
-from agents.train import TrainConfigError, load_policy, resolve_hyperparams, train  # noqa: E402
+from agents.train import (  # noqa: E402
+    TrainConfigError,
+    TrainInterrupted,
+    load_policy,
+    resolve_hyperparams,
+    train,
+)
 from envs.vector import make_vector_env  # noqa: E402
 from jamgym import SegmentConfig  # noqa: E402
 
@@ -269,18 +275,19 @@ def test_resume_continues_an_interrupted_run(tmp_path):
             return True
 
     run = tmp_path / "run"
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(TrainInterrupted, match=f"checkpoint at 192 steps .* --resume {run}"):
         train(timesteps=256, seed=5, out_dir=run, callback=Interrupt(), **RUN)
     assert not (run / "last_model.zip").exists()
     assert [int(r["timesteps"]) for r in _rows(run / "evaluations.csv")] == [0, 64, 128, 192]
-    with (run / "checkpoints" / "vecnormalize_128_steps.pkl").open("rb") as f:
+    # the interrupt saved a checkpoint where the run stood
+    with (run / "checkpoints" / "vecnormalize_192_steps.pkl").open("rb") as f:
         saved = pickle.load(f).obs_rms
-    before = [r for r in _rows(run / "episodes.csv") if int(r["timesteps"]) <= 128]
+    before = [r for r in _rows(run / "episodes.csv") if int(r["timesteps"]) <= 192]
 
     out = train(resume=run, callback=Record())
     assert out == run
     seen = Record.seen
-    assert seen["t"] == 128  # the last checkpoint
+    assert seen["t"] == 192  # the interrupt's checkpoint
     # the checkpoint's statistics, updated (as at every reset) by the new episodes' first
     # observations only
     saved.update(seen["reset_obs"])
@@ -292,15 +299,15 @@ def test_resume_continues_an_interrupted_run(tmp_path):
     assert [int(r["timesteps"]) for r in _rows(run / "evaluations.csv")] == \
         [0, 64, 128, 192, 256]
     assert np.load(run / "evaluations.npz")["timesteps"].tolist() == [0, 64, 128, 192, 256]
-    # episodes up to the checkpoint kept, then the resumed envs' new episodes (from 128)
+    # episodes up to the checkpoint kept, then the resumed envs' new episodes (from 192)
     eps = _rows(run / "episodes.csv")
     assert eps[:len(before)] == before
     assert [int(r["timesteps"]) for r in eps[len(before):]] == \
-        [t for t in range(148, 257, 20) for _ in range(2)]
+        [t for t in range(212, 257, 20) for _ in range(2)]
     assert sorted(p.name for p in (run / "checkpoints").glob("state_*")) == \
-        ["state_128_steps.json", "state_256_steps.json"]
+        ["state_128_steps.json", "state_192_steps.json", "state_256_steps.json"]
     lines = (run / "command.txt").read_text().splitlines()
-    assert len(lines) == 3 and "resumed from checkpoint at 128 steps" in lines[1]
+    assert len(lines) == 3 and "resumed from checkpoint at 192 steps" in lines[1]
     assert "resume=" in lines[2]
 
     # a finished run resumes to nothing; a new target extends it
@@ -310,6 +317,75 @@ def test_resume_continues_an_interrupted_run(tmp_path):
     import yaml
 
     assert yaml.safe_load((run / "config.yaml").read_text())["timesteps"] == 320
+
+
+def test_interrupt_before_the_first_checkpoint_saves_one_to_resume_from(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Interrupt(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            if self.num_timesteps >= 64:
+                raise KeyboardInterrupt
+
+        def _on_step(self) -> bool:
+            return True
+
+    run = tmp_path / "run"
+    with pytest.raises(TrainInterrupted) as info:
+        train(timesteps=192, seed=5, out_dir=run, callback=Interrupt(), **RUN)
+    assert info.value.step == 64 and info.value.run_dir == run  # checkpoint_freq is 128
+    for name in ("model_64_steps.zip", "vecnormalize_64_steps.pkl", "state_64_steps.json"):
+        assert (run / "checkpoints" / name).is_file(), name
+    # a new run into it points to --resume, which goes on from the interrupt
+    with pytest.raises(TrainConfigError, match=f"resume it with --resume {run}"):
+        train(timesteps=64, out_dir=run, **RUN)
+    assert train(resume=run) == run
+    assert PPO.load(run / "last_model.zip").num_timesteps == 192
+    assert [int(r["timesteps"]) for r in _rows(run / "evaluations.csv")] == [0, 64, 128, 192]
+
+
+def test_failed_resume_changes_no_file_of_the_run(tmp_path):
+    run = tmp_path / "run"
+    train(timesteps=128, seed=2, out_dir=run, **RUN)
+    # checkpoints at 128 only (checkpoint_freq 128); damage its model file
+    (run / "checkpoints" / "model_128_steps.zip").write_bytes(b"not a zip")
+    files = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    with pytest.raises(TrainConfigError, match=r"checkpoint at 128 steps cannot be loaded .*"
+                                               r"nothing was changed. Delete its files"):
+        train(resume=run, timesteps=192)
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == files
+
+
+def test_cli_interrupt_message_leads_to_a_resume_that_works(tmp_path, capsys, monkeypatch):
+    from stable_baselines3 import PPO
+
+    def interrupted_update(self, *a, **k):
+        raise KeyboardInterrupt  # Ctrl-C during the first PPO update
+
+    run = tmp_path / "run"
+    argv = ["train", "ppo", "--timesteps", "128", "--n-envs", "2", "--out", str(run),
+            "--env-kwargs", json.dumps(TINY), "--eval-freq", "0", "--checkpoint-freq", "0",
+            "--residual", "none", "--quiet", "--no-progress"]
+    hp = tmp_path / "hp.yaml"
+    hp.write_text("n_steps: 32\nbatch_size: 32\nn_epochs: 1\npolicy_kwargs: {net_arch: [8]}\n")
+    argv += ["--hyperparams", str(hp)]
+    with monkeypatch.context() as m:
+        m.setattr(PPO, "train", interrupted_update)
+        assert main(argv) == 130
+    err = capsys.readouterr().err
+    assert f"checkpoint at 64 steps in {run}: continue with --resume {run}" in err
+    assert main(["train", "ppo", "--resume", str(run), "--quiet", "--no-progress"]) == 0
+    assert PPO.load(run / "last_model.zip").num_timesteps == 128
+
+
+def test_unwritable_out_dir_is_refused_before_training(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(TrainConfigError, match="cannot be written"):
+        train(timesteps=64, out_dir=blocker / "run", **RUN)
+    with pytest.raises(TrainConfigError, match="cannot be written"):
+        train(timesteps=64, out_dir="/proc/jamgym_run", **RUN)
 
 
 # ---------------------------------------------------------------------- bad input
