@@ -146,8 +146,8 @@ def _prepare_sweep(args: argparse.Namespace) -> dict:
         keep = keys <= {t.key for t in tasks}
     elif (out / "results.parquet").exists():
         keep = False
-    prepare_out(out, [] if keep or args.overwrite else ["results.csv", "results.parquet"],
-                overwrite=args.overwrite)
+    prepare_out(out, ["results.csv", "results.parquet", "sweep.json"],
+                overwrite=keep or args.overwrite)
     if args.cache is not None:
         prepare_out(args.cache, flag="--cache")
     return {"points": points, "seeds": seeds, "base": base}

@@ -13,7 +13,8 @@ A run directory holds:
 ``command.txt``                       the command line (one line per start or resume)
 ``checkpoints/model_{T}_steps.zip``   model, ``vecnormalize_{T}_steps.pkl`` (statistics)
                                       and ``state_{T}_steps.json`` every
-                                      ``checkpoint_freq`` steps and at the end
+                                      ``checkpoint_freq`` steps, at the end and on an
+                                      interrupt (Ctrl-C: :class:`TrainInterrupted`)
 ``evaluations.csv`` / ``.npz``        periodic evaluations on held-out seeds
 ``episodes.csv``                      training episodes (timesteps, return, length)
 ``best_model.zip``                    best evaluated model, ``best_vecnormalize.pkl``,

@@ -187,6 +187,9 @@ def test_sweep_checks_its_outputs_before_any_task(tmp_path, capsys, monkeypatch)
         assert message in _error(capsys, "sweep")
     assert main([*argv, "--out", str(tmp_path / "s"), "--cache", "/proc/jamgym_cache"]) == 2
     assert "--cache '/proc/jamgym_cache' cannot be written" in _error(capsys, "sweep")
+    (tmp_path / "t" / "results.csv").mkdir(parents=True)  # a folder where the table goes
+    assert main([*argv, "--out", str(tmp_path / "t")]) == 2
+    assert "results.csv is a directory" in _error(capsys, "sweep")
 
 
 @pytest.mark.parametrize("extra, message", [
