@@ -54,6 +54,15 @@ MAX_BEAD_LAYERS = 25
 #: cost of a step grows linearly with them)
 MAX_BEADS = 50_000
 
+#: fields whose default depends on another field (``None`` given: derived from it);
+#: :meth:`SegmentConfig.with_` re-derives them when that field changes
+_DERIVED_FROM: dict[str, tuple[str, ...]] = {
+    "dim": ("axis", "gravity", "packing_fraction", "bead_radius", "sleeve_thickness",
+            "mass_scaling", "tendon_angles"),
+    "sleeve": ("dt_safety", "mass_scaling"),
+}
+_DERIVED = tuple(dict.fromkeys(k for ks in _DERIVED_FROM.values() for k in ks))
+
 
 @dataclass(frozen=True)
 class SegmentConfig:
@@ -223,10 +232,8 @@ class SegmentConfig:
         d = self.dim
         # fields left None and filled with this dimension's default (with_ re-derives them
         # when the dimension changes)
-        object.__setattr__(self, "_by_dim", tuple(
-            k for k in ("axis", "gravity", "packing_fraction", "bead_radius",
-                        "sleeve_thickness", "mass_scaling", "tendon_angles")
-            if getattr(self, k) is None))
+        object.__setattr__(self, "_defaulted", tuple(
+            k for k in _DERIVED if getattr(self, k) is None))
         if self.axis is None:
             object.__setattr__(self, "axis", (0.0, -1.0) if d == 2 else (0.0, 0.0, -1.0))
         if self.gravity is None:
@@ -470,11 +477,21 @@ class SegmentConfig:
         return cm
 
     def with_(self, **changes) -> SegmentConfig:
-        """A validated copy with some fields changed. Changing ``dim`` also re-derives the
-        fields that took their dimension's default (axis, gravity, bead size, ...)."""
-        if "dim" in changes and changes["dim"] != self.dim:
-            changes = {**{k: None for k in self._by_dim}, **changes}
-        return replace(self, **changes)
+        """A validated copy with some fields changed. Changing ``dim`` or ``sleeve`` also
+        re-derives the fields that took their default from it (axis, gravity, bead size,
+        ...; ``dt_safety`` and ``mass_scaling`` from ``sleeve``): ``with_(sleeve=False)``
+        gets the bare core's step safety and inertia, as ``SegmentConfig(sleeve=False)``."""
+        defaulted = getattr(self, "_defaulted", ())
+        reset = {k for key, fields in _DERIVED_FROM.items()
+                 if key in changes and changes[key] != getattr(self, key)
+                 for k in fields if k in defaulted}
+        changes = {**{k: None for k in reset}, **changes}
+        new = replace(self, **changes)
+        # fields still at a default keep re-deriving in later copies
+        kept = set(defaulted) - set(changes)
+        object.__setattr__(new, "_defaulted",
+                           tuple(k for k in _DERIVED if k in kept or k in new._defaulted))
+        return new
 
     def to_dict(self) -> dict:
         """Plain dict of the fields (for logs and caches). A planar config leaves out
@@ -612,6 +629,13 @@ class Segment:
                          for a in self.tendon_anchors]
         self._dt = cfg.dt if cfg.dt is not None else cfg.dt_safety * self.stable_dt_bound()
         bound = self.stable_dt_bound()
+        if cfg.damping_rate > 0 and self._dt > cfg.dt_safety * 2.0 / cfg.damping_rate:
+            raise ValueError(
+                f"SegmentConfig.damping_rate={cfg.damping_rate:g} 1/s with dt={self._dt:g} s "
+                f"exceeds the stable bound of the damping: dt must be <= dt_safety "
+                f"({cfg.dt_safety:g}) x 2 / damping_rate = "
+                f"{cfg.dt_safety * 2.0 / cfg.damping_rate:.4g} s (damping_rate * dt <= "
+                f"{2.0 * cfg.dt_safety:.3g})")
         if self._dt > cfg.dt_safety * bound:
             raise ValueError(
                 f"SegmentConfig.dt={self._dt:g} s exceeds the stable bound: it must be <= "
@@ -947,7 +971,8 @@ class Segment:
         ``omega_max`` and ``gamma_max``; the bound is ``2/omega (sqrt(1 + zeta^2) - zeta)``
         with ``zeta = gamma / (2 omega)`` (the damped-oscillator bound). Bending modes use
         ``k ~ 16 EI / dx^3``; contacts the world's bound at full vacuum
-        (:attr:`World.critical_dt`). The smallest wins.
+        (:attr:`World.critical_dt`); the background damping ``2 / damping_rate``. The
+        smallest wins.
         """
         cfg = self.config
         w = self.world
@@ -979,6 +1004,8 @@ class Segment:
         w.contact = cfg.contact_model_at(1.0)
         bounds.append(w.critical_dt)
         w.contact = saved
+        if cfg.damping_rate > 0:  # background damping, explicit: stable for rate dt <= 2
+            bounds.append(2.0 / cfg.damping_rate)
         return min(bounds)
 
     # ------------------------------------------------------------------ loads
