@@ -11,12 +11,12 @@ $(PY):
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 
-$(VENV)/.installed: $(PY) pyproject.toml
-	$(PIP) install -q -e .
+$(VENV)/.installed: $(PY) pyproject.toml constraints.txt
+	$(PIP) install -q -e . -c constraints.txt
 	touch $@
 
-$(VENV)/.installed-test: $(PY) pyproject.toml
-	$(PIP) install -q -e '.[dev,train,sweep]'
+$(VENV)/.installed-test: $(PY) pyproject.toml constraints.txt
+	$(PIP) install -q -e '.[dev,train,sweep]' -c constraints.txt
 	touch $@
 
 install: $(VENV)/.installed
@@ -39,7 +39,7 @@ bench-peers: install
 	$(PY) benchmarks/peers.py
 
 bench-segment: install
-	$(PIP) install -q -e '.[bench]'
+	$(PIP) install -q -e '.[bench]' -c constraints.txt
 	$(PY) benchmarks/segment.py
 
 clean:

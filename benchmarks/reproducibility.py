@@ -27,10 +27,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def episode(env, ctl, seed: int, eps: float, noise_seed: int) -> float:
-    """Return of one episode of ``seed``; the start positions perturbed by ``eps`` m."""
+def episode(env, ctl, seed: int, eps: float, noise_seed: int,
+            touch: bool = False) -> float:
+    """Return of one episode of ``seed``; the start positions perturbed by ``eps`` m
+    (``touch``: set even when ``eps`` is 0, which rebuilds the neighbour list: the
+    control that isolates the perturbation from the rebuild)."""
     obs, _ = env.reset(seed=seed)
-    if eps > 0:
+    if eps > 0 or touch:
         w = env.segment.world
         free = np.flatnonzero(~np.asarray(w.fixed, dtype=bool))
         x = w.positions[free]
@@ -53,6 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=20000)
     p.add_argument("--eps", type=float, default=1e-12, help="perturbation, m")
+    p.add_argument("--noise-seed", type=int, default=0,
+                   help="added to the episode seed to seed the perturbation")
+    p.add_argument("--control", action="store_true", help="the perturbed run sets the "
+                   "positions unchanged (eps ignored): the effect of the rebuild alone")
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
     if args.episodes < 1:
@@ -76,11 +83,14 @@ def main(argv: list[str] | None = None) -> int:
     for i in range(args.episodes):
         s = args.seed + i
         ref.append(episode(env, ctl, s, 0.0, 0))
-        pert.append(episode(env, ctl, s, args.eps, s))
+        pert.append(episode(env, ctl, s, 0.0 if args.control else args.eps,
+                            s + args.noise_seed, touch=args.control))
         print(f"seed {s}: {ref[-1]:.6f} perturbed {pert[-1]:.6f}", file=sys.stderr,
               flush=True)
     d = np.array(pert) - np.array(ref)
-    out = {"env": args.env, "agent": args.agent, "eps_m": args.eps, "seeds": [
+    out = {"env": args.env, "agent": args.agent,
+           "eps_m": 0.0 if args.control else args.eps, "control": args.control,
+           "noise_seed": args.noise_seed, "seeds": [
         args.seed, args.seed + args.episodes - 1], "returns": ref, "perturbed": pert,
         "mean_return": float(np.mean(ref)),
         "sem_return": float(np.std(ref, ddof=1) / math.sqrt(len(ref))) if len(ref) > 1

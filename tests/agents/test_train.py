@@ -118,14 +118,14 @@ def test_adapter_rescales_actions_and_refuses_next_step_mode():
 
 
 def test_adapter_over_gymnasium_sync_vector_env():
-    from gymnasium.wrappers import TimeLimit
+    from gymnasium.wrappers import OrderEnforcing
 
     same = gym.vector.AutoresetMode.SAME_STEP
     sync = gym.vector.SyncVectorEnv([lambda: gym.make("JamSegment-v0", **TINY_ENV)] * 2,
                                     autoreset_mode=same)
     ad = GymVecEnvAdapter(sync)
     native = make_sb3_vec_env(2, **TINY_ENV)
-    assert ad.env_is_wrapped(TimeLimit) == [True, True]
+    assert ad.env_is_wrapped(OrderEnforcing) == [True, True]
     ad.seed(3)
     native.seed(3)
     np.testing.assert_array_equal(ad.reset(), native.reset())

@@ -60,8 +60,10 @@ def test_changing_dim_re_derives_the_dimension_defaults():
     c = SegmentConfig(bead_radius=2.5e-3, friction=0.3).with_(dim=3)
     assert (c.bead_radius, c.friction, c.axis) == (2.5e-3, 0.3, (0.0, 0.0, -1.0))
     assert c.sleeve_thickness == SegmentConfig(dim=3).sleeve_thickness
-    # any other change keeps the resolved values
-    assert SegmentConfig(dim=3).with_(sleeve=False).mass_scaling == 25.0
+    # dropping the sleeve re-derives the sleeve's step defaults; any other change keeps
+    # the resolved values
+    assert SegmentConfig(dim=3).with_(sleeve=False) == SegmentConfig(dim=3, sleeve=False)
+    assert SegmentConfig(dim=3).with_(friction=0.3).mass_scaling == 25.0
 
 
 def test_frame_is_right_handed_and_orthonormal():
