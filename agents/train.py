@@ -747,11 +747,12 @@ def _run_callback_class() -> type:
             t_start = time.time()
             import torch
 
-            # a stochastic evaluation draws its noise from its own seeded stream: the same
-            # for every evaluation, and the training's random state is left as it was
+            # the actor acts through agents.actor (numpy, the same bits for any batch and
+            # machine), as jamgym evaluate does: a stochastic evaluation draws its noise from
+            # per-env streams seeded as jamgym evaluate's for the seeds 10000 + i; torch's
+            # random state is left as it was (the training is the same for any choice)
             hp = self.plan.hp
-            actor = _ExpectedActor(self.model, self.eval_env, hp) if hp["eval_expected"] \
-                else self.model
+            actor = _EvalActor(self.model, self.eval_env, hp)
             with torch.random.fork_rng():
                 torch.manual_seed(EVAL_SEED_BASE)
                 returns, lengths = evaluate_policy(
@@ -844,37 +845,61 @@ def _make_envs(plan: _Plan):
 
 def _gaussian(model: Any, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean and standard deviation ``(rows, action_dim)`` of ``model``'s Gaussian for a
-    batch of normalised observations (before any clipping, in the model's action units)."""
-    import torch
+    batch of normalised observations (before any clipping, in the model's action units),
+    float32: :class:`agents.actor.Actor` (numpy, a pure function of the weights and the
+    row: the same for any batch size, thread count and x86-64 CPU)."""
+    from agents.actor import actor_of
 
-    with torch.no_grad():
-        t, _ = model.policy.obs_to_tensor(batch)
-        d = model.policy.get_distribution(t).distribution
-        return d.mean.cpu().numpy(), d.stddev.cpu().numpy()
+    return actor_of(model).gaussian(batch)
 
 
-class _ExpectedActor:
-    """The trainer's evaluation with ``eval_expected``: the model acting with the mean of its
-    clipped Gaussian (``predict`` for SB3's ``evaluate_policy`` on the run's eval env).
+def _sample(mean: np.ndarray, std: np.ndarray, rngs: Sequence[np.random.Generator],
+            low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Actions ``(rows, action_dim)`` drawn from the Gaussians, row ``i``'s noise from
+    ``rngs[i]``, clipped to ``[low, high]`` as SB3's ``predict`` does (float32)."""
+    z = np.stack([g.standard_normal(mean.shape[1]) for g in rngs])
+    return np.clip(mean + std * z, low, high).astype(np.float32)
 
-    A plain policy's action is ``E[clip(X)]`` to the model's action box. A residual
+
+class _EvalActor:
+    """The model as the trainer's evaluations run it (``predict`` for SB3's
+    ``evaluate_policy`` on the run's eval env), acting through :mod:`agents.actor` exactly as
+    :class:`PolicyPredictor` does in ``jamgym evaluate``: the weights are read when it is
+    built (at each evaluation).
+
+    Deterministic: SB3's action, the mean clipped to the model's action box. Stochastic:
+    samples with env ``i``'s noise from the stream that ``jamgym evaluate`` gives the episode
+    of seed ``EVAL_SEED_BASE + i`` (:meth:`PolicyPredictor.seed_episodes`), continued over
+    the env's later episodes. With ``eval_expected``: the mean of the clipped Gaussian. A
+    plain policy's action is then ``E[clip(X)]`` to the model's action box. A residual
     policy's env applies ``clip(base + s clip(r, -1, 1), low, high)``, one clip of
-    ``base + s X`` to
-    ``[max(low, base - s), min(high, base + s)]``; the actor returns the ``r`` that makes
-    it the mean of that clip (the base is the tail of the raw observation)."""
+    ``base + s X`` to ``[max(low, base - s), min(high, base + s)]``; the actor returns the
+    ``r`` that makes it the mean of that clip (the base is the tail of the raw
+    observation)."""
 
     def __init__(self, model: Any, eval_env: Any, hp: dict[str, Any]) -> None:
+        from agents.actor import actor_of
+
         self.model, self.eval_env = model, eval_env
+        self.actor = actor_of(model)
         self.residual = hp["residual"] is not None
+        self.expected = bool(hp["eval_expected"])
+        self._rngs = [np.random.default_rng([EVAL_SEED_BASE + i, NOISE_STREAM])
+                      for i in range(eval_env.num_envs)]
 
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        space = self.model.action_space
+        if not deterministic:
+            mean, std = self.actor.gaussian(observation)
+            return _sample(mean, std, self._rngs, space.low, space.high), state
+        if not self.expected:
+            return self.actor.deterministic_action(observation), state
         from agents.residual import ResidualVecEnv, clipped_gaussian_mean, expected_action
 
-        mean, std = _gaussian(self.model, observation)
+        mean, std = self.actor.gaussian(observation)
         if not self.residual:  # SB3 clips to the model's box ([-1, 1] with rescale_actions)
-            space = self.model.action_space
             return clipped_gaussian_mean(mean, std, space.low, space.high).astype(np.float32), \
                 state
         env = self.eval_env
@@ -1161,9 +1186,8 @@ class PolicyPredictor:
         from the policy's Gaussian with the per-env streams and clipped to the model's
         action space as SB3's ``predict`` does."""
         mean, std = _gaussian(self.model, batch)
-        z = np.stack([g.standard_normal(mean.shape[1]) for g in self._rngs])
         space = self.model.action_space
-        return np.clip(mean + std * z, space.low, space.high).astype(np.float32)
+        return _sample(mean, std, self._rngs, space.low, space.high)
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
         """Observations normalised with the saved statistics (no update)."""
@@ -1182,26 +1206,34 @@ class PolicyPredictor:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Action(s) for one observation or a batch (SB3's ``predict``), in env units.
 
+        Every action comes from :mod:`agents.actor` (numpy): a row's action is a pure
+        function of the weights and that row (for any batch size, thread count and x86-64
+        CPU). ``deterministic=True``: SB3's deterministic action, the mean clipped to the
+        model's action space, or with :attr:`expected` the clipped Gaussian's mean.
         ``deterministic=False`` after :meth:`seed_episodes` (for as many envs as rows)
-        draws the noise from those streams; otherwise from SB3's (torch's global RNG).
-        ``deterministic=True`` with :attr:`expected` acts with the clipped Gaussian's
-        mean."""
+        draws the noise from those streams; otherwise from torch's global RNG (as SB3)."""
         x = self.normalize(observation)
         single = x.ndim == len(self.model.observation_space.shape)
         batch = x[None] if single else x
+        space = self.model.action_space
         if deterministic and self.expected:
             from agents.residual import clipped_gaussian_mean
 
             mean, std = _gaussian(self.model, batch)
-            space = self.model.action_space
             action = clipped_gaussian_mean(mean, std, space.low, space.high).astype(np.float32)
-            action = action[0] if single else action
-        elif not deterministic and self._rngs is not None and len(self._rngs) == len(batch):
+        elif deterministic:
+            from agents.actor import actor_of
+
+            action = actor_of(self.model).deterministic_action(batch)
+        elif self._rngs is not None and len(self._rngs) == len(batch):
             action = self._sample(batch)
-            action = action[0] if single else action
         else:
-            action, state = self.model.predict(x, state=state, episode_start=episode_start,
-                                               deterministic=deterministic)
+            import torch
+
+            mean, std = _gaussian(self.model, batch)
+            z = torch.randn(mean.shape, dtype=torch.float32).numpy()
+            action = np.clip(mean + std * z, space.low, space.high).astype(np.float32)
+        action = action[0] if single else action
         if self._env_space is not None:
             from agents.sb3_vec import to_env_action
 

@@ -8,9 +8,9 @@ family (its AVX-512 machines also have their own small-matrix kernels). Those la
 are harmless in a measurement, but a chaotic simulation (bead packings, jammed sleeves)
 amplifies them into another episode. Every such call on the path from a seed to an
 episode (building the segment, its loads, the env's observations and rewards, the
-controllers' actions) goes through these functions instead: elementwise IEEE arithmetic
-in a fixed order, and the C library's scalar ``math`` functions (glibc picks the same
-variant on every CPU with AVX2 and FMA).
+controllers' actions, a trained policy's forward pass: :mod:`agents.actor`) goes through
+these functions instead: elementwise IEEE arithmetic in a fixed order, and the C library's
+scalar ``math`` functions (glibc picks the same variant on every CPU with AVX2 and FMA).
 """
 
 from __future__ import annotations
@@ -23,6 +23,22 @@ _sin = np.frompyfunc(math.sin, 1, 1)
 _cos = np.frompyfunc(math.cos, 1, 1)
 
 
+def _no_overflow(f):
+    """``f`` with ``inf`` where the C library reports an overflow (``math`` raises
+    ``OverflowError``; ``numpy`` returns ``inf``)."""
+    def g(v: float) -> float:
+        try:
+            return f(v)
+        except OverflowError:
+            return math.inf
+    return g
+
+
+_tanh = np.frompyfunc(math.tanh, 1, 1)
+_exp = np.frompyfunc(_no_overflow(math.exp), 1, 1)
+_expm1 = np.frompyfunc(_no_overflow(math.expm1), 1, 1)
+
+
 def sin(x) -> np.ndarray:
     """``np.sin`` (rad), through the C library's scalar ``sin``; float64 array."""
     return np.asarray(_sin(np.asarray(x, dtype=np.float64)), dtype=np.float64)
@@ -31,6 +47,23 @@ def sin(x) -> np.ndarray:
 def cos(x) -> np.ndarray:
     """``np.cos`` (rad), through the C library's scalar ``cos``; float64 array."""
     return np.asarray(_cos(np.asarray(x, dtype=np.float64)), dtype=np.float64)
+
+
+def tanh(x) -> np.ndarray:
+    """``np.tanh``, through the C library's scalar ``tanh``; float64 array."""
+    return np.asarray(_tanh(np.asarray(x, dtype=np.float64)), dtype=np.float64)
+
+
+def exp(x) -> np.ndarray:
+    """``np.exp``, through the C library's scalar ``exp``; float64 array."""
+    with np.errstate(over="ignore"):  # the C library flags the overflow it returns as inf
+        return np.asarray(_exp(np.asarray(x, dtype=np.float64)), dtype=np.float64)
+
+
+def expm1(x) -> np.ndarray:
+    """``np.expm1``, through the C library's scalar ``expm1``; float64 array."""
+    with np.errstate(over="ignore"):  # the C library flags the overflow it returns as inf
+        return np.asarray(_expm1(np.asarray(x, dtype=np.float64)), dtype=np.float64)
 
 
 def matmul(a, b) -> np.ndarray:

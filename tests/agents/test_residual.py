@@ -155,7 +155,7 @@ def test_stochastic_evaluation_is_seeded_per_episode(residual_run):
     one = evaluate("ppo", num_envs=1, deterministic=False, **kw)
     three = evaluate("ppo", num_envs=3, deterministic=False, **kw)
     assert one["deterministic"] is False
-    np.testing.assert_allclose(one["returns"], three["returns"], rtol=1e-6)
+    np.testing.assert_array_equal(one["returns"], three["returns"])
     assert not np.allclose(one["returns"], det["returns"], rtol=1e-6)
 
 
@@ -237,6 +237,21 @@ def test_stochastic_run_evaluations_leave_the_training_unchanged(tmp_path):
     assert models[False].jamgym_deterministic is False
     policy = load_policy(runs[False], env=make_vector_env(1, **TINY_ENV))
     assert policy.deterministic is False
+    # jamgym evaluate samples the noise of episode i from the stream of its seed: on the
+    # held-out seeds it replays the run's (sampled) evaluation of its best model
+    import json
+
+    from agents.evaluate import evaluate
+
+    best = json.loads((runs[False] / "best.json").read_text())
+    with (runs[False] / "evaluations.csv").open() as f:
+        row = next(r for r in csv.DictReader(f) if int(r["timesteps"]) == best["timesteps"])
+    res = evaluate("ppo", model=str(runs[False]), episodes=2, seed=10_000,
+                   env_kwargs=TINY_ENV, num_envs=2, progress=False)
+    assert res["deterministic"] is False
+    # the trainer's returns are VecMonitor's float32 sums
+    np.testing.assert_allclose(res["returns"], [float(x) for x in row["returns"].split()],
+                               rtol=1e-5)
 
 
 @pytest.mark.parametrize("residual", ["pid", None])

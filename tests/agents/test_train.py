@@ -494,6 +494,22 @@ def test_evaluate_command_runs_a_trained_policy(smoke_run, tmp_path, capsys):
     assert capsys.readouterr().out.strip()
 
 
+def test_evaluate_ppo_returns_do_not_depend_on_the_batch_size(smoke_run):
+    """jamgym evaluate of a PPO policy: every episode's metrics the same bits with 1, 2 or 3
+    episodes at once, acting on the mean or sampling (agents.actor: a row's action does not
+    depend on the rows beside it; torch's batched forward pass changed the last bits)."""
+    from agents.evaluate import evaluate
+
+    kw = dict(model=str(smoke_run), episodes=3, seed=10_000, env_kwargs=TINY_ENV,
+              progress=False)
+    for det in (True, False):
+        runs = [evaluate("ppo", num_envs=n, deterministic=det, **kw) for n in (1, 2, 3)]
+        assert runs[0]["deterministic"] is det
+        for res in runs[1:]:
+            assert res["returns"] == runs[0]["returns"]
+            assert res["per_episode"] == runs[0]["per_episode"]
+
+
 def main_help(command: str) -> str:
     """The ``--help`` text of a ``jamgym`` subcommand."""
     import contextlib
