@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.optimize import linear_sum_assignment
 
 from jamgym import Segment, SegmentConfig, World
 from jamgym.figures import simulate
@@ -84,13 +85,41 @@ def test_proposal_config_is_the_proposals_segment():
     assert seg.dt == 1e-4
     assert len(seg.parts.beads) == 6 * 21
     assert seg.world.radii[seg.parts.beads] == pytest.approx(4e-3)
-    # annulus rule: every bead starts within r_core + 1.5 r_b .. r_core + 3 r_b of a node
-    # (before the overlap-resolving relaxation moves them slightly)
+    # annulus rule on the generator's output (relax=False: same seed, same draws): the
+    # beads are 6 per core node, each at r_core + 1.5 r_b .. r_core + 3 r_b from its node,
+    # i.e. a one-to-one matching of beads to 6 slots per node within the annulus exists
+    raw = Segment(cfg, seed=0, relax=False)
+    x = raw.world.positions[raw.parts.beads]
+    core = raw.world.positions[raw.parts.core]
+    r_in, r_out = 5e-3 + 1.5 * 4e-3, 5e-3 + 3.0 * 4e-3
+    dist = np.linalg.norm(x[:, None, :] - core[None, :, :], axis=2)
+    slots = np.repeat(np.arange(21), 6)
+    cost = ((dist[:, slots] < r_in) | (dist[:, slots] > r_out)).astype(float)
+    rows, cols = linear_sum_assignment(cost)
+    assert cost[rows, cols].sum() == 0
+    # ... drawn at random around the node (every quadrant of the annulus is used) ...
+    own = slots[cols[np.argsort(rows)]]
+    rel = x - core[own]
+    assert np.unique(np.sign(rel[:, 0]) + 2 * np.sign(rel[:, 1])).size == 4
+    assert np.array_equal(raw.world.positions[raw.parts.core], seg.core_positions())
     k_bond = seg.world._bpar[0, 0]
     assert k_bond == pytest.approx(cfg.EA / cfg.dx)
     seg.set_vacuum(1.0)
     assert seg.world.contact.stiffness == pytest.approx(1e3 * (1 + 9.0))
     seg.run(0.01)
+
+
+@pytest.mark.xfail(strict=True, reason="known defect: the proposal's relaxation (no membrane) "
+                   "blows its overlapping annulus beads away from the core (median ~30 r_b)")
+def test_relaxed_proposal_sleeve_still_surrounds_the_core():
+    """The relaxation only resolves the annulus rule's overlaps: two beads overlap by at most
+    a diameter, so separating them moves each by at most one bead radius, and every bead must
+    stay within r_core + 3 r_b + r_b of a core node (a sleeve, not a cloud)."""
+    cfg = SegmentConfig.proposal()
+    seg = Segment(cfg, seed=0)
+    x = seg.world.positions[seg.parts.beads]
+    dist = np.linalg.norm(x[:, None, :] - seg.core_positions()[None, :, :], axis=2)
+    assert dist.min(axis=1).max() <= cfg.core_radius + 4.0 * cfg.bead_radius
 
 
 def test_set_state_refuses_another_segments_state_and_changes_nothing():
