@@ -255,6 +255,9 @@ def test_pickle_round_trip_continues_the_episode(env):
 # ------------------------------------------------------------------ physics
 # bend with the target's own tendon tension, jam, release the tendon; against holding the
 # tendon vented. Control period 0.04 s, 20 steps (0.8 s), payload hung at step 10.
+# All episodes start from the one shipped packing (segment_seed 0): the reset seeds only draw
+# the payload mass (one target, a fixed payload time), so SEEDS samples payload_range, not
+# the packing (a fresh packing costs its settling and target shape, ~15 s each).
 PHYS = dict(control_period=0.04, episode_length=20, target_actuations=(0.7,),
             payload_time_range=(0.5, 0.5))
 SEEDS = tuple(range(6))
@@ -280,7 +283,7 @@ def _episodes(kwargs, seeds, policy):
 
     vec = make_vector_env(len(seeds), autoreset_mode="Disabled", **kwargs)
     try:
-        vec.reset(seed=list(seeds))
+        _, info0 = vec.reset(seed=list(seeds))
         n = len(seeds)
         total = np.zeros(n)
         alive = np.ones(n, dtype=bool)
@@ -298,18 +301,19 @@ def _episodes(kwargs, seeds, policy):
                 break
     finally:
         vec.close()
-    return total, unstable, tips
+    return total, unstable, tips, np.asarray(info0["payload_mass"], dtype=float)
 
 
 def _compare(kwargs, record_property, tag):
     a = kwargs["target_actuations"][0]
-    base, _, _ = _episodes(kwargs, SEEDS, _never_jam(a))
-    first, _, _ = _episodes(kwargs, SEEDS, _jam_then_bend(a))
-    jam, unstable, tips = _episodes(kwargs, SEEDS, _bend_jam_relax(a))
+    base, _, _, mass = _episodes(kwargs, SEEDS, _never_jam(a))
+    first, _, _, _ = _episodes(kwargs, SEEDS, _jam_then_bend(a))
+    jam, unstable, tips, _ = _episodes(kwargs, SEEDS, _bend_jam_relax(a))
     rows = []
     for q, seed in enumerate(SEEDS):
-        rows.append((seed, base[q], first[q], jam[q], bool(unstable[q]), tips[q]))
-        print(f"\n{tag} seed {seed}: never jam {base[q]:.3f}, jam then bend {first[q]:.3f}, "
+        rows.append((mass[q], base[q], first[q], jam[q], bool(unstable[q]), tips[q]))
+        print(f"\n{tag} seed {seed} (payload {1e3 * mass[q]:.1f} g): never jam {base[q]:.3f}, "
+              f"jam then bend {first[q]:.3f}, "
               f"bend-jam-relax {jam[q]:.3f}{' (diverged)' if unstable[q] else ''}, final tip "
               f"{1e3 * tips[q][-1]:.1f} mm, tip drift over the last 10 steps "
               f"{1e3 * (max(tips[q][-10:]) - min(tips[q][-10:])):.2f} mm")
@@ -318,12 +322,20 @@ def _compare(kwargs, record_property, tag):
 
 
 def test_bend_jam_relax_beats_never_jam_and_jam_first_default(record_property):
-    rows = _compare(PHYS, record_property, "default")
+    """On the shipped packing, for payloads drawn over payload_range (10-50 g): bending,
+    jamming and releasing wins for every payload; the jammed segment carries the payload
+    (its returns barely change with the mass) while the vented one sags more the heavier
+    the payload (its return falls monotonically with the mass)."""
+    rows = sorted(_compare(PHYS, record_property, "default"), key=lambda r: r[0])
+    mass = np.array([r[0] for r in rows])
+    assert np.ptp(mass) > 0.5 * (0.05 - 0.01), mass  # the seeds do sample the payloads
     assert all(jam > base and jam > first for _, base, first, jam, _, _ in rows), rows
-    # clearly: by more than the seed-to-seed spread of the differences
-    d_base = np.array([jam - base for _, base, _, jam, _, _ in rows])
-    d_first = np.array([jam - first for _, _, first, jam, _, _ in rows])
-    assert d_base.mean() > 2 * d_base.std() and d_first.mean() > 2 * d_first.std(), rows
+    base = np.array([r[1] for r in rows])
+    first = np.array([r[2] for r in rows])
+    jam = np.array([r[3] for r in rows])
+    assert np.all(np.diff(base) < 0), rows  # vented: heavier payload, larger sag
+    # jammed (both policies): the payload's effect is below a tenth of the vented one's
+    assert np.ptp(jam) < 0.1 * np.ptp(base) and np.ptp(first) < 0.1 * np.ptp(base), rows
 
 
 def test_bend_jam_relax_beats_never_jam_and_jam_first_without_gravity(record_property):
