@@ -82,8 +82,12 @@ def shape_lock():
 def test_tendon_bends_the_vented_segment(shape_lock):
     vented, jammed = shape_lock
     assert vented.converged, [(w.settle_time, w.drift, w.tol, w.ke_ratio) for w in vented.windows]
-    assert jammed.bend == vented.bend  # the same bent state for both
     assert 15e-3 <= vented.bend <= 30e-3
+    # the bend is the tendon's: the hanging segment rests straight (0.5 mm, seed 0) ...
+    assert abs(vented.rest) < 0.1 * vented.bend
+    # ... and a vacuum ramp to 0 is no load: the vented equilibrium stays where the tendon
+    # put it (measured 3 um; 1 % of the bend is 5x the settling criterion of 0.2 %)
+    assert abs(vented.locked - vented.bent) < 0.01 * vented.bend
 
 
 def test_vented_segment_springs_back(shape_lock):
@@ -92,7 +96,10 @@ def test_vented_segment_springs_back(shape_lock):
 
 
 def test_jammed_segment_keeps_half_of_its_bend(shape_lock):
-    _, jammed = shape_lock
+    vented, jammed = shape_lock
     assert jammed.error is None, jammed.error
     assert jammed.converged
     assert jammed.kept_fraction >= 0.5
+    # locked: releasing the 1 N tendon moves the jammed tip by under a fifth of what it moves
+    # the vented one (seed 0: 0.9 mm against 24.7 mm)
+    assert abs(jammed.locked - jammed.released) < 0.2 * abs(vented.locked - vented.released)
