@@ -76,10 +76,52 @@ def test_smoke_run_saves_and_reloads_its_model(run):
     obs, _ = env.reset(seed=0)
     a, _ = policy.predict(obs, deterministic=True)
     assert a.shape == (5,) and np.all(a >= 0) and np.all(a <= 1)
-    a2, _ = load_policy(run / "last_model.zip").predict(obs, deterministic=True)
-    assert a2.shape == (5,)
-    env.step(a)
+    # by hand from the saved files with SB3's own API: VecNormalize's documented
+    # clip((obs - mean) / sqrt(var + eps)), the Gaussian's mean clipped to [-1, 1], mapped
+    # linearly onto the env's [0, 1]
+    for model, stats in (("best_model.zip", "best_vecnormalize.pkl"),
+                         ("last_model.zip", "vecnormalize.pkl")):
+        got, _ = load_policy(run / model).predict(obs, deterministic=True)
+        assert np.allclose(got, _by_hand(run / model, run / stats, obs), atol=1e-6), model
+    # the best model is the best evaluation's: the checkpoint saved at that step
+    evals = np.genfromtxt(run / "evaluations.csv", delimiter=",", names=True,
+                          usecols=(0, 1))
+    best_step = int(evals["timesteps"][np.argmax(evals["mean_return"])])
+    assert json.loads((run / "best.json").read_text())["timesteps"] == best_step
+    ckpt = run / "checkpoints" / f"model_{best_step}_steps.zip"
+    if ckpt.is_file():
+        assert _same_weights(run / "best_model.zip", ckpt)
+    assert not _same_weights(run / "best_model.zip",
+                             run / "checkpoints" / "model_64_steps.zip") or best_step == 64
+    _, reward, *_ = env.step(a)
+    assert np.isfinite(reward)
     env.close()
+
+
+def _by_hand(model_zip, stats_pkl, obs):
+    import pickle
+
+    import torch
+    from stable_baselines3 import PPO
+
+    model = PPO.load(model_zip, device="cpu")
+    with open(stats_pkl, "rb") as f:
+        vn = pickle.load(f)
+    rms = vn.obs_rms
+    x = np.clip((obs - rms.mean) / np.sqrt(rms.var + vn.epsilon), -vn.clip_obs, vn.clip_obs)
+    with torch.no_grad():
+        dist = model.policy.get_distribution(torch.as_tensor(x[None], dtype=torch.float32))
+        mean = dist.distribution.mean.numpy()[0].astype(np.float64)
+    return (np.clip(mean, -1.0, 1.0) + 1.0) / 2.0
+
+
+def _same_weights(a, b) -> bool:
+    import torch
+    from stable_baselines3 import PPO
+
+    pa = PPO.load(a, device="cpu").policy.state_dict()
+    pb = PPO.load(b, device="cpu").policy.state_dict()
+    return all(torch.equal(pa[k], pb[k]) for k in pa)
 
 
 def test_evaluate_command_on_the_3d_env(run, tmp_path, capsys):
