@@ -478,32 +478,33 @@ def test_help_does_not_import_torch():
 
 
 def test_evaluate_command_runs_a_trained_policy(smoke_run, tmp_path, capsys):
-    from agents import evaluate
-
-    if not hasattr(evaluate, "evaluate"):
-        pytest.skip("agents.evaluate.evaluate is not implemented yet (placeholder module)")
-    helptext = main_help("evaluate")  # its options: keep the run short where it has them
-    argv = ["evaluate", "--agent", "ppo", "--model", str(smoke_run)]
-    if "--episodes" in helptext:
-        argv += ["--episodes", "1"]
-    if "--env-kwargs" in helptext:
-        argv += ["--env-kwargs", json.dumps(TINY)]
-    if "--out" in helptext:
-        argv += ["--out", str(tmp_path / "eval")]
+    """``jamgym evaluate --agent ppo`` reports the returns that the reloaded policy earns
+    when stepped by hand in a single env on the same reset seeds (5 and 6)."""
+    out = tmp_path / "eval"
+    argv = ["evaluate", "--agent", "ppo", "--model", str(smoke_run), "--episodes", "2",
+            "--seed", "5", "--env-kwargs", json.dumps(TINY), "--out", str(out),
+            "--no-progress"]
     assert main(argv) == 0
-    assert capsys.readouterr().out.strip()
-
-
-def main_help(command: str) -> str:
-    """The ``--help`` text of a ``jamgym`` subcommand."""
-    import contextlib
-    import io
-
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf), contextlib.suppress(SystemExit):
-        main([command, "--help"])
-    return buf.getvalue()
-
+    stdout = capsys.readouterr().out
+    assert "JamSegment-v0: 2 episodes per agent, reset seeds 5..6" in stdout
+    assert f"wrote {out / 'results.json'}" in stdout
+    res = json.loads((out / "results.json").read_text())["ppo"]
+    assert [e["seed"] for e in res["per_episode"]] == [5, 6]
+    policy = load_policy(smoke_run)
+    env = gym.make("JamSegment-v0", **TINY_ENV)
+    for ep in res["per_episode"]:
+        obs, _ = env.reset(seed=ep["seed"])
+        total, steps, done = 0.0, 0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(policy.predict(obs, deterministic=True)[0])
+            total += float(r)
+            steps += 1
+            done = term or trunc
+        assert ep["length"] == steps == TINY["episode_length"]
+        assert ep["return"] == pytest.approx(total, rel=1e-6, abs=1e-9)
+    assert res["mean_return"] == pytest.approx(np.mean([e["return"]
+                                                        for e in res["per_episode"]]))
+    env.close()
 
 
 def test_trainer_env_ids_match_the_vector_envs():
