@@ -9,6 +9,7 @@ approaching from below and an isostatic contact number z = 2d at jamming (rattle
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -281,6 +282,18 @@ def test_jamming_point_small_system_contract():
 
 def test_jamming_point_literal_ohern_threshold_and_progress(capsys):
     res = jamming_point(48, dim=2, seed=3, tol=1e-3, energy_tol=1e-16, progress=True)
+    # the bar (stderr) counts the compress/decompress steps after the first minimisation and
+    # ends on the returned state
+    bars = [ln for ln in re.split(r"[\r\n]", capsys.readouterr().err)
+            if ln.startswith("jamming n=48 d=2:")]
+    assert bars, "no progress bar written"
+    last = bars[-1]
+    assert int(re.search(r": (\d+)min ", last).group(1)) == res.minimizations - 1 >= 1
+    assert float(re.search(r"\bphi=([0-9.]+)", last).group(1)) == pytest.approx(res.phi_j,
+                                                                             abs=1e-5)
+    # (printed with 2 significant digits: within half a unit of the last, <= 5 %)
+    assert float(re.search(r"E=([0-9.e+-]+)", last).group(1)) == pytest.approx(res.energy,
+                                                                              rel=0.05)
     assert res.energy_tol == 1e-16 and res.energy > 1e-16
     assert 0.78 < res.phi_j < 0.87
     assert abs(res.z - 4.0) < 0.3
