@@ -125,14 +125,27 @@ def test_steady_deflection_of_the_bare_core_is_FL3_over_3EI():
 def test_equilibrium_criterion_is_checked():
     seg = Segment(BARE.with_(damping_rate=20.0))
     assert unbalanced_force(seg) == 0.0  # straight, unloaded: nothing to balance
-    seg.set_tip_force(1e-3 * seg.normal)  # a sudden load: the core rings
+    f = 1e-3
+    d_eb = f * BARE.length**3 / (3 * BARE.EI)  # Euler-Bernoulli static tip deflection
+    e_el = 0.5 * f * d_eb  # elastic energy at equilibrium
+
+    def kinetic() -> float:  # by hand from the particles, not the criterion's own ratio
+        w = seg.world
+        return 0.5 * float(np.sum(w.masses[:, None] * w.velocities**2))
+
+    seg.set_tip_force(f * seg.normal)  # a sudden load: the core rings
     early = settle(seg, 0.0, max_settle=0.15)
     assert not early.converged
-    assert early.unbalanced > 1e-4 or early.drift > early.tol or early.ke_ratio > 1e-3
+    # rightly refused: the tip is still far from the analytic equilibrium (measured: 0.60
+    # of it) and the core still carries kinetic energy (0.11 of the elastic energy)
+    assert abs(seg.tip_deflection() / d_eb - 1.0) > 0.1
+    assert kinetic() > 1e-2 * e_el
     late = settle(seg, 0.0)
     assert late.converged
-    assert late.unbalanced <= 1e-4 and late.ke_ratio <= 1e-3 and late.drift <= late.tol
-    assert late.mean == pytest.approx(1e-3 * BARE.length**3 / (3 * BARE.EI), rel=0.02)
+    # rightly accepted: at rest (4e-11 of the elastic energy) on the analytic deflection
+    assert kinetic() < 1e-3 * e_el
+    assert seg.tip_deflection() == pytest.approx(d_eb, rel=0.02)
+    assert late.mean == pytest.approx(d_eb, rel=0.02)
 
 
 # ---------------------------------------------------------------------- cache, resume
