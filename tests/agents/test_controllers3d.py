@@ -73,12 +73,25 @@ def test_spec_reads_dimension_tendons_and_time_scale_from_the_env(env, structure
     assert ctl.state_names == ("integral_n1", "integral_n2", "jammed", "calm_time",
                                "jam_time", "hold_n1", "hold_n2", "jam_target_n1",
                                "jam_target_n2")
-    # feed-forward: (start, 0) and (|target tip offset|, 0.6)
+    # feed-forward: (start, 0) and (|target tip offset|, 0.6), checked against the world
+    # geometry (m) of the simulated target and start, not the observation it was read from:
+    # the tips' distances from the axis line through the base, in units of L
     (x0, a0), (x1, a1) = spec.feedforward
-    obs, _ = u.reset(seed=0)
-    tip = obs[structure["target"]].reshape(-1, 3)[-1]
-    assert (a0, a1) == (0.0, 0.6) and x0 < 0.01
-    assert x1 == pytest.approx(float(np.hypot(tip[1], tip[2])), rel=1e-6)
+    u.reset(seed=0)
+    frame = SMALL.frame  # rows: axis, n1, n2
+
+    def lateral(p):
+        d = p - u.segment.core_positions()[0]
+        return d - (d @ frame[0]) * frame[0]
+
+    tgt = lateral(u._target_shape(0)[-1])
+    assert (a0, a1) == (0.0, 0.6)
+    assert x1 == pytest.approx(np.linalg.norm(tgt) / SMALL.length, rel=1e-5)
+    assert x0 == pytest.approx(np.linalg.norm(lateral(u.segment.tip_position()))
+                               / SMALL.length, rel=1e-5, abs=1e-6)
+    assert x0 < 0.05 * x1  # the start is straight, the target bent (0.2 L)
+    # ... toward the target's direction, pi/2 from n1 toward n2 (measured 92.8 deg)
+    assert math.degrees(math.atan2(tgt @ frame[2], tgt @ frame[1])) == pytest.approx(90, abs=15)
     # from the layout alone: 3D inferred from the action size, the default 3D map
     spec2 = control_spec(structure)
     assert spec2.dim == 3 and spec2.feedforward == DEFAULT_FEEDFORWARD_3D
