@@ -54,7 +54,14 @@ def test_3d_shape_locking_in_any_plane(shape_lock, record_property):
                                       "jammed": jammed.kept_fraction})
     assert vented.converged and jammed.converged
     assert jammed.error is None, jammed.error
-    assert jammed.bend == vented.bend  # the same bent state for both
     assert 15e-3 <= vented.bend <= 50e-3
+    # the bend is the tendons': the hanging segment rests straight (0.15 / 0.11 mm) ...
+    assert abs(vented.rest) < 0.1 * vented.bend
+    # ... and a vacuum ramp to 0 is no load: the vented equilibrium stays where the tendons
+    # put it (measured 5 / 4 um; 1 % of the bend is 5x the settling criterion of 0.2 %)
+    assert abs(vented.locked - vented.bent) < 0.01 * vented.bend
     assert vented.kept_fraction < 0.5  # springs back
     assert jammed.kept_fraction >= 0.5  # locked
+    # releasing the tendons moves the jammed tip under a fifth of the vented one's motion
+    # (seed 0: 0.95 against 24.7 mm at 0 deg, 2.7 against 31.7 mm at 135 deg)
+    assert abs(jammed.locked - jammed.released) < 0.2 * abs(vented.locked - vented.released)
