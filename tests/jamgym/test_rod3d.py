@@ -490,3 +490,18 @@ def test_michell_instability_of_a_twisted_ring():
     assert end < 0.01 * a0
     a0, peak, end = _twisted_ring(1.01)
     assert end > 1.2 * a0
+
+
+@pytest.mark.parametrize("column", ["twist", "twist_rate"])
+def test_nonfinite_twist_state_is_a_simulation_error(column):
+    """A rod's own degrees of freedom (the edges' twist angles and their rates) are
+    watched like the particles': a NaN there stops the run with a SimulationError, never
+    a NaN state handed back."""
+    from jamgym import SimulationError
+    from jamgym.kernels import rod as rk
+
+    w, _, _ = core3d(n=11)
+    w.step(20)
+    w._rstate[4, rk.S_TH if column == "twist" else rk.S_OM] = math.nan
+    with pytest.raises(SimulationError, match="diverged"):
+        w.step(200)

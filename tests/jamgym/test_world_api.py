@@ -691,3 +691,66 @@ def test_set_state_refuses_another_worlds_state_and_changes_nothing():
     empty = World(dim=2, dt=1e-9)
     empty.set_state(good)
     assert empty.n == 20 and np.array_equal(empty.positions, w2.positions)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_nonfinite_fixed_particle_is_a_simulation_error(dim):
+    """A fixed particle moves with its prescribed velocity: a NaN in that velocity (or
+    its position) stops the run with a SimulationError, never a NaN state."""
+    w = World(dim=dim, dt=1e-5, gravity=(0.0,) * dim,
+              contact=ContactModel(stiffness=1e3, restitution=0.5, friction=0.3))
+    x = np.zeros((3, dim))
+    x[:, 0] = [0.0, 0.05, 0.1]
+    ids = w.add_particles(x, 0.01, density=1000.0)
+    w.set_fixed(ids[:1])
+    w.step(5)
+    w._v[0, 0] = np.nan
+    with pytest.raises(SimulationError, match="diverged"):
+        w.step(50)
+    w2 = World(dim=dim, dt=1e-5, gravity=(0.0,) * dim,
+               contact=ContactModel(stiffness=1e3, restitution=0.5, friction=0.3))
+    w2.add_particles(x, 0.01, density=1000.0, fixed=True)
+    w2._x[1, 0] = np.inf
+    with pytest.raises(SimulationError, match="diverged"):
+        w2.step(50)
+
+
+THREADS_SCRIPT = """
+import hashlib, sys
+import numpy as np
+import numba
+from jamgym import ContactModel, World
+dim, R = int(sys.argv[1]), 1e-3
+out = []
+for threads in (1, 3, 7):
+    numba.set_num_threads(threads)
+    w = World(dim=dim, dt=5e-6, gravity=(0.0,) * (dim - 1) + (-9.81,), skin=0.1 * R,
+              contact=ContactModel(stiffness=2e4, restitution=0.5, friction=0.5,
+                                   rolling_friction=0.05), parallel=True)
+    rng = np.random.default_rng(3)
+    side = 6
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * dim, indexing="ij"), -1)
+    x = (grid.reshape(-1, dim) + 0.5) * 2.02 * R + rng.uniform(-0.01, 0.01, (side**dim, dim)) * R
+    w.add_particles(x, R * rng.uniform(0.9, 1.0, len(x)))
+    e = np.eye(dim)
+    w.add_wall(np.zeros(dim), e[-1], velocity=0.02 * e[0])
+    w.step(6000)
+    out.append(hashlib.sha256(np.concatenate([w.positions.ravel(), w.velocities.ravel()])
+                              .tobytes()).hexdigest())
+print(" ".join(out))
+"""
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_parallel_kernels_do_not_depend_on_the_thread_count(dim):
+    """One, three and seven threads (more than this machine's cores: Numba's pool is
+    sized by NUMBA_NUM_THREADS) give the same trajectory bit for bit."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_NUM_THREADS": "7"}
+    out = subprocess.run([sys.executable, "-c", THREADS_SCRIPT, str(dim)], env=env,
+                         capture_output=True, text=True, timeout=600, check=True)
+    hashes = out.stdout.split()
+    assert len(hashes) == 3 and len(set(hashes)) == 1, hashes
