@@ -395,8 +395,9 @@ def format_paired(results: dict[str, dict[str, Any]], reference: str | None = No
 
 
 def write_results(results: dict[str, dict[str, Any]], out_dir: str | Path) -> tuple[Path, Path]:
-    """Write ``results.json`` (every field but the traces) and ``results.csv`` (one row per
-    agent: the summary fields) in ``out_dir``; returns both paths."""
+    """Write ``results.json`` (every field but the traces), ``results.csv`` (one row per
+    agent: the summary fields) and ``episodes.csv`` (one row per agent and episode, floats
+    to the last bit: :func:`write_episodes`) in ``out_dir``; returns the first two paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     clean = {name: {k: v for k, v in r.items() if k != "trace"} for name, r in results.items()}
@@ -412,7 +413,24 @@ def write_results(results: dict[str, dict[str, Any]], out_dir: str | Path) -> tu
         w.writeheader()
         for r in clean.values():
             w.writerow({**{k: r[k] for k in fields if k in r}, "seed": r["seeds"][0]})
+    write_episodes(clean, out / "episodes.csv")
     return jpath, cpath
+
+
+def write_episodes(results: dict[str, dict[str, Any]], path: str | Path) -> Path:
+    """Write one CSV row per agent and episode (``agent``, then every per-episode field:
+    seed, return, length, metrics, target, payload) of ``results`` to ``path``: the table
+    to compare with another run episode by episode."""
+    rows = [{"agent": name, **ep} for name, r in results.items()
+            for ep in r.get("per_episode", [])]
+    fields = ["agent"] + list(dict.fromkeys(k for row in rows for k in row if k != "agent"))
+    path = Path(path)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    return path
 
 
 def plot_episode(trace: dict[str, Any], path: str | Path, title: str = "") -> Path:
@@ -599,7 +617,7 @@ def _prepare(args: argparse.Namespace) -> dict[str, Any]:
     if unknown:
         raise UsageError(f"--params names {', '.join(map(repr, unknown))}, not an evaluated "
                          f"agent ({', '.join(map(repr, agents))})")
-    files = ["results.json", "results.csv"]
+    files = ["results.json", "results.csv", "episodes.csv"]
     files += [f"episode_{n}.png" for n in agents] if args.plot else []
     files += [f"episode_{n}.gif" for n in agents] if args.video else []
     out = prepare_out(args.out, files, overwrite=args.overwrite)
@@ -697,7 +715,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="reset seed of episode 0 (i: seed+i)")
     p.add_argument("--num-envs", type=int, default=1, help="episodes run in parallel")
     p.add_argument("--out", default="out/evaluate",
-                   help="output folder (results.json, results.csv, plots)")
+                   help="output folder (results.json, results.csv, episodes.csv, plots)")
     p.add_argument("--env-kwargs", default=None,
                    help='the env\'s arguments as JSON, e.g. \'{"episode_length": 20}\'')
     p.add_argument("--params", default=None,

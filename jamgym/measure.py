@@ -69,6 +69,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -527,6 +528,18 @@ def shape_locking(config: SegmentConfig, tension: float, vacuum: float = 1.0, se
     """
     return _shape_locking(config, tension, (vacuum,), seed, damping_rate, ramp_time,
                           ramp_steps, load_ramp, settle_kw, catch=False)[0]
+
+
+def locking(config: SegmentConfig, vacuum: float, seed: int = 0, *, tension: float = 1.0,
+            **kw: Any) -> dict[str, Any]:
+    """:func:`shape_locking` with the sweep's signature ``(config, vacuum, seed)`` (for
+    ``jamgym sweep --measure jamgym.measure:locking``): the deflections (m), ``bend``,
+    ``kept``, ``kept_fraction``, ``converged`` and ``error``; ``tension`` in N."""
+    r = shape_locking(config, tension, vacuum, seed, **kw)
+    return {"tension": r.tension, "rest": r.rest, "bent": r.bent, "locked": r.locked,
+            "released": r.released, "bend": r.bend, "kept": r.kept,
+            "kept_fraction": r.kept_fraction, "converged": r.converged, "error": r.error,
+            "sim_time": r.sim_time}
 
 
 def shape_locking_sweep(config: SegmentConfig, tension: float,

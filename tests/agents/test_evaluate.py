@@ -72,6 +72,15 @@ def test_cli_writes_results_and_plots(tmp_path, capsys):
     for row in rows:
         assert float(row["mean_return"]) == pytest.approx(results[row["agent"]]["mean_return"])
         assert int(row["unstable_count"]) == 0
+    # one row per episode, every float to its last bit (episode-by-episode comparison)
+    with (tmp_path / "episodes.csv").open() as f:
+        eps = list(csv.DictReader(f))
+    assert [(r["agent"], int(r["seed"])) for r in eps] == [
+        (n, s) for n in ("pid", "open-loop") for s in (1, 2)]
+    for row, ep in zip(eps, [e for r in results.values() for e in r["per_episode"]],
+                       strict=True):
+        assert float(row["return"]) == ep["return"]
+        assert float(row["final_shape_error"]) == ep["final_shape_error"]
 
 
 def test_cli_all_agents_and_video(tmp_path, capsys):
