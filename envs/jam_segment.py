@@ -170,12 +170,13 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Targets: target ``j`` is the settled centreline of the vented segment under the constant
     actuation ``target_actuations[j] * max_actuation`` (damped settling, no payload), so it
-    is a shape this segment takes. It is simulated once per process the first time it is
-    sampled (about 5 s of wall time for the default segment) and cached for every env of the
-    same segment. Default targets (0.6, 0.9 and 1.2 N of tendon): tip 8.4, 18.0 and 40.0 mm
-    off the rest axis (0.056, 0.120 and 0.267 L; measured at 84a44b7, whose rounding
-    settles the seed-0 packing differently from earlier releases: these offsets moved by up
-    to 12 %).
+    is a shape this segment takes. The registered envs' targets and settled starts ship with
+    the package (:mod:`envs.shipped`: the same on every machine); other arguments simulate
+    theirs once per process the first time they are sampled (about 5 s of wall time for the
+    default segment) and cache them for every env of the same segment. Default targets
+    (0.6, 0.9 and 1.2 N of tendon), shipped: tip 9.4, 18.7 and 36.1 mm off the rest axis
+    (0.0628, 0.1250 and 0.2408 L; the start's tip -0.0036 L). Simulated elsewhere before
+    they shipped, they came out up to 12 % apart (0.056, 0.120, 0.267 L at 84a44b7).
 
     ``reset(options=...)`` accepts ``target_index`` (int), ``payload_mass`` (kg) and
     ``payload_fraction`` (fraction of the episode) to fix these draws (the random draws are
