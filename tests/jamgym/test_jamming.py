@@ -1,13 +1,14 @@
 """Jamming behaviour measured quasi-statically (:mod:`jamgym.measure`).
 
 * The tip-stiffness protocol recovers Euler-Bernoulli ``3 E I / L^3`` on the bare core.
-* The default (hanging, pressure-jammed) segment stiffens monotonically with vacuum; the
-  jammed/vented ratio is printed and recorded for comparison with the 2-8x reported for
-  granular-jamming devices (not asserted).
-* Shape locking: bend with the tendon, jam, release. The vented segment springs back.
-  The jammed default segment keeps at least half of its bend (with the membrane's hoop
-  stiffness, ``SegmentConfig.membrane_hoop``; without it the vented sleeve slumps into a
-  balloon and the vacuum collapses the empty membrane onto the core).
+* The default (hanging, pressure-jammed) segment stiffens with vacuum, by the margins
+  that hold on every packing seed measured (docs/sleeve_seeds.md); the jammed/vented ratio
+  is printed and recorded for comparison with the 2-8x reported for granular-jamming
+  devices (not asserted).
+* Shape locking: bend with the tendon, jam, release. The vented segment springs back; the
+  jammed default segment holds still when the tendon is released (with the membrane's
+  hoop stiffness, ``SegmentConfig.membrane_hoop``; without it the vented sleeve slumps
+  into a balloon and the vacuum collapses the empty membrane onto the core).
 
 Every measurement uses background viscous damping (``damping_rate = 20 /s``, the
 :mod:`jamgym.measure` default) for quasi-static settling, and equilibrium windows
@@ -47,7 +48,7 @@ def stiffness_sweep():
     return {v: tip_stiffness(cfg, v, seed=0) for v in LEVELS}
 
 
-def test_tip_stiffness_rises_monotonically_with_vacuum(stiffness_sweep, record_property):
+def test_tip_stiffness_rises_with_vacuum(stiffness_sweep, record_property):
     res = stiffness_sweep
     lines = ["vacuum   k (N/m)        +-       fit residual (um)   settle (s)"]
     for v, r in res.items():
@@ -63,8 +64,13 @@ def test_tip_stiffness_rises_monotonically_with_vacuum(stiffness_sweep, record_p
     record_property("jammed_vented_ratio", ratio)
     for v, r in res.items():
         assert r.converged, f"v={v}: equilibrium not reached: {r.windows}"
-    ks = [res[v].stiffness for v in LEVELS]
-    assert all(ks[i + 1] > ks[i] for i in range(len(ks) - 1)), ks
+    # what holds on every packing measured (seeds 0-3 and 5, docs/sleeve_seeds.md), with
+    # about half the smallest margin: k(1)/k(0) = 116-161, k(0.5)/k(0) = 82-123 and
+    # k(1)/k(0.5) = 1.14-1.85. k(0.25) is bimodal (36-838 N/m: some packings jam at a
+    # quarter vacuum, others do not), and between 0.25 and 1 three of the five packings
+    # are not monotonic, so neither is asserted
+    k = {v: r.stiffness for v, r in res.items()}
+    assert k[1.0] > 60 * k[0.0] and k[0.5] > 40 * k[0.0] and k[1.0] > k[0.5], k
 
 
 @pytest.fixture(scope="module")
@@ -91,15 +97,21 @@ def test_tendon_bends_the_vented_segment(shape_lock):
 
 
 def test_vented_segment_springs_back(shape_lock):
+    # packing seeds 0-3 and 5 keep 3.6-8.3 % of the bend (docs/sleeve_seeds.md)
     vented, _ = shape_lock
-    assert vented.kept_fraction < 0.5
+    assert vented.kept_fraction < 0.2
 
 
-def test_jammed_segment_keeps_half_of_its_bend(shape_lock):
+def test_jammed_segment_holds_its_shape_when_the_tendon_is_released(shape_lock):
+    """Locked: releasing the 1 N tendon moves the jammed tip by under a fifth of what it
+    moves the vented one. Over packing seeds 0-3 and 5 the ratio is 0.003-0.037 (seed 0:
+    0.9 mm against 24.7 mm; docs/sleeve_seeds.md).
+
+    What the jammed segment keeps of the tendon's bend (``kept_fraction``) is not
+    asserted. The vacuum ramp itself moves the bent tip by -7 to +31 mm, depending on the
+    packing: 0.66 of the bend is kept at seed 0, -0.33 and -0.28 at seeds 1 and 2, 1.24 at
+    seed 3. So "keeps half its bend" held for one packing, not for the sleeve."""
     vented, jammed = shape_lock
     assert jammed.error is None, jammed.error
     assert jammed.converged
-    assert jammed.kept_fraction >= 0.5
-    # locked: releasing the 1 N tendon moves the jammed tip by under a fifth of what it moves
-    # the vented one (seed 0: 0.9 mm against 24.7 mm)
     assert abs(jammed.locked - jammed.released) < 0.2 * abs(vented.locked - vented.released)
