@@ -192,9 +192,10 @@ def _single_env(env: Any) -> Any | None:
     or None."""
     e = env
     for _ in range(16):  # SB3 wrappers and adapters: the vector env they step
-        if getattr(e, "venv", None) is None or getattr(e, "venv", None) is e:
+        inner = getattr(e, "venv", None)
+        if inner is None or inner is e:
             break
-        e = e.venv
+        e = inner
     if hasattr(e, "envs") and len(e.envs):
         e = e.envs[0]
     e = getattr(e, "unwrapped", e)

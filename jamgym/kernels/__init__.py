@@ -61,7 +61,6 @@ def pin_cpu_target() -> str:
     global cpu_target_mode
     import platform
 
-    import numba
     from numba.core import config
     from numba.core.registry import cpu_target
 
@@ -96,7 +95,6 @@ def pin_cpu_target() -> str:
             config.CPU_NAME = want
             config.CPU_FEATURES = ""  # the target's own features, not the host's
             cpu_target_mode = "pinned"
-    del numba
     return cpu_target_mode
 
 
