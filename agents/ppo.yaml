@@ -99,8 +99,8 @@ JamSegment-v0: &planar
   eval_episodes: 8
   checkpoint_freq: 10000
   # residual PPO on the default PID (agents/residual.py): from scratch, 50k steps of PPO
-  # did not learn to track as well as the PID does (it lost to it by 0.23 +- 0.25; see the
-  # README). On top of the PID the policy starts at its return and learns the correction:
+  # did not learn to track as well as the PID does (it lost to it by 0.23 +- 0.25; see
+  # docs/controllers.md). On top of the PID the policy starts at its return and learns the correction:
   # when and how much to jam, and the tendon that the jam and the payload call for.
   # 0.3 of the action range either way: the vacuum from the gate's 0 / 0.4 to 0-0.7, the
   # tendon +- 0.45 N; with log_std_init -1 the exploration noise is 0.11 of the range
@@ -117,7 +117,7 @@ JamSegment-v0: &planar
 # the lateral load makes: with the gate's default (`error`), a residual that lowered the
 # vacuum a little let the jammed segment yield under the load, the base then vented at
 # 0.1 L of error and the segment collapsed (4 of 50 test episodes lost by 7-10 to
-# bang-bang; README). Bang-bang alone never vents on the 10 seeds above, either rule.
+# bang-bang; docs/controllers.md). Bang-bang alone never vents on the 10 seeds above, either rule.
 # Model selection on 16 held-out episodes rather than 8: over 8, the best and the last
 # model differed by less than the test seeds' spread of their difference.
 JamSegment-v1:
@@ -127,7 +127,7 @@ JamSegment-v1:
   # holds a slow running mean of its relay (a small tendon) and lets it go at once. The
   # default (a 0.1 s mean held for 0.3 s) suits v0; on v1 it leaves the smallest target's
   # shape 0.056 L off. Measured on held-out seeds 10000-10029: -4.46 +- 1.35 against
-  # -5.51 +- 0.79 with the defaults (+1.05 +- 0.15, 29/30 better; README).
+  # -5.51 +- 0.79 with the defaults (+1.05 +- 0.15, 29/30 better; docs/controllers.md).
   residual_params: {vent_on: target, mean_time: 1.0, relax_delay: 0.0}
   eval_episodes: 16
   # Evaluate the policy PPO trains, without its noise: the mean of the clipped Gaussian.
@@ -137,7 +137,7 @@ JamSegment-v1:
   # adds noise that the chaotic jammed segment amplifies; E[clip(a)] is what the sampled
   # policy applies on average. Measured on 30 held-out episodes (seeds 10000-10029) with the
   # 40,960-step checkpoint of run out/runs/ppo_v1b: -4.54 with E[clip(a)], -5.08 sampled;
-  # on 16 of them its mean action scored -7.31 (README, "Results on JamSegment-v1").
+  # on 16 of them its mean action scored -7.31 (docs/controllers.md, "Results on JamSegment-v1").
   eval_deterministic: true
   eval_expected: true
 

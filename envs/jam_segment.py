@@ -86,7 +86,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ``JamSegment-v1`` (the same class with :data:`V1_KWARGS`) is the task in which jamming
     pays. In v0 the payload hangs along the axis of the hanging segment and the tendon is
-    cheap, so a PID that never jams beats every jamming controller (see the README). v1
+    cheap, so a PID that never jams beats every jamming controller (docs/controllers.md). v1
     changes three things:
 
     - with the payload comes a lateral tip load of 0.05-0.15 N, toward or away from the

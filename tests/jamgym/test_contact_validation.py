@@ -20,7 +20,7 @@ nothing is compared against numbers produced by jamgym itself.
   (default ``k_t = 2/7 k_n``; Mindlin ``8 G* sqrt(R delta)``), 2D discs on an incline.
 
 Set ``JAMGYM_VALIDATION_TABLE=path`` to write a Markdown table of every measured value
-against its reference (the README validation table).
+against its reference (the validation table of docs/validation.md).
 
 Reference: H. Chung and J. Y. Ooi, "Benchmark tests for verifying discrete element
 modelling codes at particle impact level", Granular Matter 13 (2011) 643-656.

@@ -31,7 +31,7 @@ that none forms), and the default bead-derived stiffness would only shrink the t
 (``Segment.stable_dt_bound`` includes the full-vacuum contact bound even without a sleeve).
 
 Set ``JAMGYM_CORE_VALIDATION_TABLE=path`` to write a Markdown table of every measured value
-against its reference (for the README).
+against its reference (for docs/validation.md).
 
 References:
   K. E. Bisshopp and D. C. Drucker, "Large deflection of cantilever beams", Quart. Appl.

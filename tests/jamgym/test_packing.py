@@ -538,8 +538,8 @@ def test_frictional_jamming_point_2d_frictionless_path():
 # Frictional jamming (DEM, the same code path for mu = 0 and mu = 0.3). Measured with this
 # protocol (N = 500, seeds 0-3, mean +- std; the gas equilibrated, rotations damped):
 # mu = 0: 0.6374 +- 0.0019, mu = 0.3: 0.5903 +- 0.0022. From random_packing's relaxed
-# positions (equilibrate=0): 0.6364 +- 0.0014 and 0.5710 +- 0.0032. See README "Packing and
-# the jamming point".
+# positions (equilibrate=0): 0.6364 +- 0.0014 and 0.5710 +- 0.0032. See docs/packing.md
+# ("Packing and the jamming point").
 N_FRICT, SEEDS_FRICT = 500, 3
 
 
