@@ -287,7 +287,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seeds", type=int, default=1, help="packing seeds per point")
     p.add_argument("--first-seed", type=int, default=0, help="first packing seed")
     p.add_argument("--measure", default="stiffness",
-                   help="stiffness | deflection | module:function")
+                   help="stiffness | deflection | cantilever | module:function")
     p.add_argument("--load", type=float, default=None,
                    help="stiffness: transverse tip load step, N (default 0.02)")
     p.add_argument("--tip-force", type=float, default=None,

@@ -1,0 +1,214 @@
+"""``jamgym characterise``: the bench test a laboratory would run, on the DEM segment.
+
+Displacement-controlled bending (:func:`jamgym.bench.cantilever_test`) at each vacuum
+level and packing seed, through the sweep machinery (cached, resumable, local or Ray
+workers). Writes ``results.csv`` (tidy: one row per vacuum and seed), ``loops.png`` (the
+force-deflection loops, coloured by vacuum), ``stiffness.png`` (initial and secant
+stiffness against vacuum, with the jammed/vented ratios that published jamming devices
+report marked) and ``sweep.json``.
+
+Example::
+
+    jamgym characterise --dim 2 --orientation horizontal --vacuum 0:1:3 --seeds 2 \\
+        --out out/characterise
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from agents._cliutil import INPUT_ERRORS, UsageError, prepare_out, usage_error
+
+__all__ = ["add_parser", "characterise_main", "PUBLISHED_RATIOS", "plot_loops",
+           "plot_stiffness"]
+
+#: jammed/vented bending-stiffness ratios of published granular-jamming devices
+PUBLISHED_RATIOS = (
+    (8.0, "up to 8x: jamming add-ons on a PneuFlex actuator (Wall, Deimel & Brock, "
+          "ICRA 2015)"),
+    (5.52, "5.52x: hybrid jamming finger (Soft Robotics, doi 10.1089/soro.2019.0093)"),
+    (2.0, "2x: the low end of the published range"),
+)
+
+
+def _amplitudes(text: str) -> tuple[float, ...]:
+    try:
+        amps = tuple(float(a) * 1e-3 for a in text.split(","))
+    except ValueError:
+        raise UsageError(f"--amplitudes {text!r} must be comma-separated numbers (mm)") \
+            from None
+    if not amps or any(a <= 0 for a in amps):
+        raise UsageError(f"--amplitudes {text!r}: every amplitude must be > 0 mm")
+    return amps
+
+
+def _prepare(args: argparse.Namespace) -> dict:
+    from agents.studies import _check_workers
+    from jamgym import SegmentConfig
+    from jamgym._checks import check_int, check_real
+    from jamgym.sweep import grid, make_tasks, parse_param
+
+    if args.test != "cantilever":
+        raise UsageError(f"--test {args.test!r}: only 'cantilever' is built so far")
+    check_int("--seeds", args.seeds, 1, None)
+    check_int("--first-seed", args.first_seed, 0, None)
+    rate = check_real("--rate", args.rate, 0.0, 50.0, lo_open=True) * 1e-3  # mm/s
+    _check_workers(args)
+    name, values = parse_param(f"vacuum={args.vacuum}")
+    points = grid([(name, values)])
+    try:
+        fields = json.loads(args.config) if args.config else {}
+    except json.JSONDecodeError as err:
+        raise UsageError(f"--config {args.config!r} is not JSON: {err}") from None
+    if not isinstance(fields, dict):
+        raise UsageError(f"--config must be a JSON object of SegmentConfig fields, got "
+                         f"{args.config!r}")
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
+    base = SegmentConfig(**{"dim": args.dim, **fields})
+    amps = _amplitudes(args.amplitudes)
+    half = 0.5 * base.length
+    if max(amps) > half:
+        raise UsageError(f"--amplitudes: {max(amps) * 1e3:g} mm is beyond the valid "
+                         f"range (0, {half * 1e3:g}] mm (half the segment's length)")
+    kw = {"orientation": args.orientation, "amplitudes": list(amps), "rate": rate}
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    make_tasks(points, seeds, measure="cantilever", measure_kw=kw, base=base)
+    prepare_out(args.out, ["results.csv", "results.parquet", "sweep.json", "loops.png",
+                           "stiffness.png"], overwrite=True)
+    return {"points": points, "seeds": seeds, "base": base, "kw": kw}
+
+
+def _loops(out: Path, rows: list[dict]) -> list[tuple[dict, dict]]:
+    """(row, cached detail) of every successful row."""
+    found = []
+    for r in rows:
+        if r.get("status") != "ok":
+            continue
+        p = out / "cache" / f"{r['key']}.json"
+        try:
+            entry = json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        found.append((r, entry["outcome"]["detail"]))
+    return found
+
+
+def plot_loops(loops: list[tuple[dict, dict]], path: Path, title: str) -> Path:
+    """Force against deflection of every loop, coloured by vacuum (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    cmap = plt.get_cmap("viridis")
+    seen = set()
+    for r, det in sorted(loops, key=lambda x: x[0]["vacuum"]):
+        v = float(r["vacuum"])
+        label = f"v = {v:g}" if v not in seen else None
+        seen.add(v)
+        ax.plot(1e3 * np.asarray(det["deflection"]), np.asarray(det["force"]),
+                color=cmap(v), lw=0.8, label=label)
+    ax.axhline(0.0, color="0.6", lw=0.5)
+    ax.axvline(0.0, color="0.6", lw=0.5)
+    ax.set_xlabel("tip deflection (mm)")
+    ax.set_ylabel("indenter force on the tip (N)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_stiffness(rows: list[dict], amplitudes: tuple[float, ...], path: Path,
+                   title: str) -> Path:
+    """Initial and secant stiffness against vacuum (log scale), with the published
+    jammed/vented ratios drawn over the vented mean of each measure (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    ok = [r for r in rows if r.get("status") == "ok"]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    measures = [("initial_stiffness", "initial (probe chord)")] + [
+        (f"secant_stiffness_{a * 1e3:g}mm", f"secant at {a * 1e3:g} mm") for a in amplitudes]
+    for i, (key, label) in enumerate(measures):
+        v = np.array([float(r["vacuum"]) for r in ok])
+        k = np.array([float(r.get(key, np.nan)) for r in ok])
+        ax.scatter(v, k, s=14, color=f"C{i}", label=label)
+        levels = sorted(set(v))
+        means = [np.nanmean(k[v == x]) for x in levels]
+        ax.plot(levels, means, color=f"C{i}", lw=1)
+        if 0.0 in levels and i == 1:
+            vented = means[levels.index(0.0)]
+            for ratio, text in PUBLISHED_RATIOS:
+                ax.axhline(ratio * vented, color="0.5", ls=":", lw=0.8)
+                ax.text(0.02, ratio * vented, f" {text}", fontsize=6, va="bottom",
+                        color="0.3", transform=ax.get_yaxis_transform())
+    ax.set_yscale("log")
+    ax.set_xlabel("vacuum level v")
+    ax.set_ylabel("tip stiffness (N/m)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def characterise_main(args: argparse.Namespace) -> int:
+    """Run ``jamgym characterise``."""
+    from jamgym.sweep import run_sweep
+
+    try:
+        plan = _prepare(args)
+    except INPUT_ERRORS as err:
+        return usage_error("characterise", err)
+    res = run_sweep(plan["points"], plan["seeds"], measure="cantilever",
+                    measure_kw=plan["kw"], base=plan["base"], out=args.out,
+                    backend=args.backend, workers=args.workers, address=args.address,
+                    progress=not args.quiet, plot=False, meta={"argv": sys.argv})
+    out = Path(args.out)
+    amps = tuple(plan["kw"]["amplitudes"])
+    title = f"{args.dim}D default, cantilever, {args.orientation}"
+    loops = _loops(out, res.rows)
+    if loops:
+        plot_loops(loops, out / "loops.png", title)
+        plot_stiffness(res.rows, amps, out / "stiffness.png", title)
+    cols = ["vacuum", "seed", "initial_stiffness"] + [
+        f"secant_stiffness_{a * 1e3:g}mm" for a in amps] + ["yield_deflection"]
+    print("  ".join(f"{c:>22}" for c in cols))
+    for r in res.ok:
+        print("  ".join(f"{r.get(c, float('nan')):>22.5g}" for c in cols))
+    print(f"{len(res.rows)} tests: {res.computed} computed, {res.cached} from the cache, "
+          f"{res.failed} failed; {res.wall_time:.1f} s wall; results in {args.out}/")
+    return 0 if res.failed == 0 else 1
+
+
+def add_parser(sub) -> None:
+    from agents.studies import _common
+
+    p = sub.add_parser("characterise", help="displacement-controlled bending test of the "
+                       "segment against vacuum (cached, resumable)",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="planar or 3D default")
+    p.add_argument("--test", default="cantilever",
+                   help="cantilever (three-point bending is not built yet)")
+    p.add_argument("--orientation", choices=("horizontal", "hanging"), default="horizontal")
+    p.add_argument("--vacuum", default="0,1", help="vacuum levels: lo:hi:n or a,b,c")
+    p.add_argument("--amplitudes", default="5,10,20", help="cycle amplitudes, mm")
+    p.add_argument("--rate", type=float, default=5.0, help="mean indenter speed, mm/s")
+    p.add_argument("--seeds", type=int, default=1, help="packing seeds per vacuum level")
+    p.add_argument("--first-seed", type=int, default=0, help="first packing seed")
+    p.add_argument("--config", default=None,
+                   help='SegmentConfig fields as JSON, e.g. \'{"sleeve": false}\'')
+    p.add_argument("--out", default="out/characterise", help="output folder")
+    _common(p)
+    p.set_defaults(func=characterise_main)
