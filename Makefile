@@ -27,7 +27,7 @@ demo: install
 	$(VENV)/bin/jamgym figures --out $(OUT)/figures
 
 test: install-test
-	$(PY) -m pytest -q -n auto --dist loadfile
+	$(PY) -m pytest -q -n auto --dist loadfile --durations=20
 
 lint: install-test
 	$(VENV)/bin/ruff check jamgym envs agents tests benchmarks
