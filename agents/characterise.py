@@ -73,7 +73,10 @@ def _prepare(args: argparse.Namespace) -> dict:
     if max(amps) > half:
         raise UsageError(f"--amplitudes: {max(amps) * 1e3:g} mm is beyond the valid "
                          f"range (0, {half * 1e3:g}] mm (half the segment's length)")
+    damping = check_real("--damping", args.damping, 0.0, 1000.0)
     kw = {"orientation": args.orientation, "amplitudes": list(amps), "rate": rate}
+    if damping:
+        kw["load_damping_rate"] = damping
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     make_tasks(points, seeds, measure="cantilever", measure_kw=kw, base=base)
     prepare_out(args.out, ["results.csv", "results.parquet", "sweep.json", "loops.png",
@@ -150,7 +153,8 @@ def plot_stiffness(rows: list[dict], amplitudes: tuple[float, ...], path: Path,
             vented = means[levels.index(0.0)]
             for ratio, text in PUBLISHED_RATIOS:
                 ax.axhline(ratio * vented, color="0.5", ls=":", lw=0.8)
-                ax.text(0.02, ratio * vented, f" {text}", fontsize=6, va="bottom",
+                ax.text(0.02, ratio * vented, f" {text}; times the vented {label}",
+                        fontsize=6, va="bottom",
                         color="0.3", transform=ax.get_yaxis_transform())
     ax.set_yscale("log")
     ax.set_xlabel("vacuum level v")
@@ -205,6 +209,9 @@ def add_parser(sub) -> None:
     p.add_argument("--vacuum", default="0,1", help="vacuum levels: lo:hi:n or a,b,c")
     p.add_argument("--amplitudes", default="5,10,20", help="cycle amplitudes, mm")
     p.add_argument("--rate", type=float, default=5.0, help="mean indenter speed, mm/s")
+    p.add_argument("--damping", type=float, default=0.0,
+                   help="background damping during the loading, 1/s (default 0: its drag "
+                   "shows as hysteresis; the jammed sleeve rings without it)")
     p.add_argument("--seeds", type=int, default=1, help="packing seeds per vacuum level")
     p.add_argument("--first-seed", type=int, default=0, help="first packing seed")
     p.add_argument("--config", default=None,
