@@ -1,0 +1,415 @@
+"""Kernels of the planar reduced-order segment (:class:`jamgym.ReducedSegment`).
+
+A chain of ``N`` nodes (node 0 fixed, the base tangent clamped as in the DEM core) with
+
+- axial Kelvin-Voigt springs ``k (l - L0) + k tau_a dl/dt`` between neighbours,
+- an elastoplastic hinge at nodes ``0 .. N-2`` (node 0's first edge is the clamp
+  direction): discrete curvature ``kappa = 2 tan(phi/2) / lbar`` (the DEM's), moment
+  ``M = EI_c kappa + sigma + tau_b (EI_c + EI_s) dkappa/dt``, the sleeve moment
+  ``sigma = EI_s (kappa - kp)`` bounded by linear kinematic hardening
+  ``|sigma - H q| <= M_y`` (return mapping; ``kp`` plastic curvature, ``q`` hardening
+  back-curvature), and, while vented, the relaxation ``kp -> kappa``, ``q -> 0`` at a rate
+  (1/s),
+- mass-proportional damping, gravity, a tip force and a tendon pulling the tip toward a
+  fixed anchor.
+
+Time stepping: the theta-method (``theta = 1`` implicit Euler, ``0.5`` implicit midpoint)
+on every force, solved by Newton's method with the consistent (elastoplastic) tangent and a
+banded LU (half bandwidth 5) of the ``2 (N - 1)`` free coordinates: the step is not bound
+by the stiffness. Per step, with ``dX = x1 - x0``::
+
+    m (dX - h v0) / h^2 - theta F(x0 + theta dX, dX / h) = 0,   v1 = (dX/h - (1-theta) v0)/theta
+
+Arrays: ``x``, ``v`` (N, 2) m, m/s; ``kp``, ``q`` (N-1,) 1/m; ``st`` (1,): the axial
+shortening strain; ``mass`` (N,) kg (the payload included); ``lbar`` (N-1,) m;
+``par`` the float64 parameter vector (``P_*`` columns).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+(P_DT, P_THETA, P_EIC, P_EIS, P_H, P_MY, P_KAX, P_DX, P_TAUB, P_TAUA, P_ALPHA, P_GX, P_GY,
+ P_FX, P_FY, P_T, P_AX, P_AY, P_CX, P_CY, P_RELAX, P_EPS, P_EPSRATE, P_TOL, P_VMAX,
+ P_MAXIT) = range(26)
+N_PAR = 26
+
+OK, NONFINITE, NO_CONVERGENCE = 0, 1, 2
+BW = 5  # half bandwidth of the Jacobian in coordinates (a hinge couples 3 nodes)
+
+
+@njit(cache=True)
+def return_map(kappa, kp, q, eis, hard, my):
+    """Sleeve return mapping at curvature ``kappa`` (1/m) from the plastic state
+    ``(kp, q)``: returns (sigma N m, tangent dsigma/dkappa N m^2, new kp, new q).
+
+    Linear kinematic hardening: elastic while ``|EI_s (kappa - kp) - H q| <= M_y``; beyond,
+    ``kp`` and ``q`` grow by ``(|xi| - M_y) / (EI_s + H)`` along ``sign(xi)``."""
+    sig = eis * (kappa - kp)
+    xi = sig - hard * q
+    f = abs(xi) - my
+    den = eis + hard
+    if f > 0.0 and den > 0.0:
+        dg = f / den
+        s = 1.0 if xi > 0.0 else -1.0
+        kp2 = kp + dg * s
+        q2 = q + dg * s
+        return eis * (kappa - kp2), eis * hard / den, kp2, q2
+    return sig, eis, kp, q
+
+
+@njit(cache=True)
+def hinge_angle(x, i, cx, cy):
+    """tan(phi/2) and the edge vectors (e1, e2) of the hinge at node ``i``."""
+    if i == 0:
+        e1x = cx
+        e1y = cy
+    else:
+        e1x = x[i, 0] - x[i - 1, 0]
+        e1y = x[i, 1] - x[i - 1, 1]
+    e2x = x[i + 1, 0] - x[i, 0]
+    e2y = x[i + 1, 1] - x[i, 1]
+    cross = e1x * e2y - e1y * e2x
+    dot = e1x * e2x + e1y * e2y
+    t = cross / (math.sqrt((e1x * e1x + e1y * e1y) * (e2x * e2x + e2y * e2y)) + dot)
+    return t, e1x, e1y, e2x, e2y
+
+
+@njit(cache=True)
+def curvatures(x, lbar, cx, cy, out):
+    """Discrete curvature ``2 tan(phi/2) / lbar`` (1/m) of every hinge into ``out``."""
+    for i in range(lbar.shape[0]):
+        t, _, _, _, _ = hinge_angle(x, i, cx, cy)
+        out[i] = 2.0 * t / lbar[i]
+
+
+@njit(cache=True)
+def _band_add(A, r, c, val):
+    if r >= 0 and c >= 0:
+        A[r, BW + c - r] += val
+
+
+@njit(cache=True)
+def band_solve(A, b):
+    """Solve the banded system in place (LU without pivoting; ``A[i, BW + j - i]`` holds
+    entry (i, j)); ``b`` becomes the solution. Returns False on a zero pivot."""
+    n = b.shape[0]
+    for k in range(n):
+        piv = A[k, BW]
+        if piv == 0.0 or not math.isfinite(piv):
+            return False
+        for i in range(k + 1, min(n, k + BW + 1)):
+            lik = A[i, BW + k - i] / piv
+            if lik != 0.0:
+                for j in range(k, min(n, k + BW + 1)):
+                    A[i, BW + j - i] -= lik * A[k, BW + j - k]
+                b[i] -= lik * b[k]
+    for k in range(n - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, min(n, k + BW + 1)):
+            s -= A[k, BW + j - k] * b[j]
+        b[k] = s / A[k, BW]
+    return True
+
+
+@njit(cache=True)
+def _assemble(par, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A, R):
+    """Residual ``R`` and banded Jacobian ``A`` of the theta-step at the increment ``dX``
+    (axial rest length ``L0``, m)."""
+    nn = x0.shape[0]
+    h = par[P_DT]
+    th = par[P_THETA]
+    eic = par[P_EIC]
+    eis = par[P_EIS]
+    hard = par[P_H]
+    my = par[P_MY]
+    k = par[P_KAX]
+    taub = par[P_TAUB]
+    taua = par[P_TAUA]
+    alpha = par[P_ALPHA]
+    cx = par[P_CX]
+    cy = par[P_CY]
+    A[:, :] = 0.0
+    for j in range(nn):
+        for d in range(2):
+            xt[j, d] = x0[j, d] + th * dX[j, d]
+            x1[j, d] = x0[j, d] + dX[j, d]
+    # inertia, mass damping, gravity
+    for j in range(1, nn):
+        m = mass[j]
+        for d in range(2):
+            r = 2 * (j - 1) + d
+            g = par[P_GX] if d == 0 else par[P_GY]
+            R[r] = m * (dX[j, d] - h * v0[j, d]) / (h * h) \
+                + th * (alpha * m * dX[j, d] / h - m * g)
+            A[r, BW] += m / (h * h) + th * alpha * m / h
+    # tip force
+    R[2 * (nn - 2)] -= th * par[P_FX]
+    R[2 * (nn - 2) + 1] -= th * par[P_FY]
+    # tendon toward the anchor
+    T = par[P_T]
+    if T != 0.0:
+        dx = par[P_AX] - xt[nn - 1, 0]
+        dy = par[P_AY] - xt[nn - 1, 1]
+        rr = math.sqrt(dx * dx + dy * dy)
+        if rr > 0.0:
+            ux = dx / rr
+            uy = dy / rr
+            r0 = 2 * (nn - 2)
+            R[r0] -= th * T * ux
+            R[r0 + 1] -= th * T * uy
+            c = th * th * T / rr
+            _band_add(A, r0, r0, c * (1.0 - ux * ux))
+            _band_add(A, r0, r0 + 1, -c * ux * uy)
+            _band_add(A, r0 + 1, r0, -c * ux * uy)
+            _band_add(A, r0 + 1, r0 + 1, c * (1.0 - uy * uy))
+    # axial Kelvin-Voigt springs, edge e = (e, e + 1)
+    for e in range(nn - 1):
+        dx = xt[e + 1, 0] - xt[e, 0]
+        dy = xt[e + 1, 1] - xt[e, 1]
+        ln = math.sqrt(dx * dx + dy * dy)
+        ux = dx / ln
+        uy = dy / ln
+        l1x = x1[e + 1, 0] - x1[e, 0]
+        l1y = x1[e + 1, 1] - x1[e, 1]
+        l1 = math.sqrt(l1x * l1x + l1y * l1y)
+        f = k * (ln - L0) + k * taua * (l1 - len0[e]) / h
+        ri = 2 * (e - 1)  # node e (fixed when e == 0)
+        rj = 2 * e
+        if e > 0:
+            R[ri] -= th * f * ux
+            R[ri + 1] -= th * f * uy
+        R[rj] += th * f * ux
+        R[rj + 1] += th * f * uy
+        a = th * (th * k + k * taua / h)
+        gterm = th * th * max(f, 0.0) / ln
+        kxx = a * ux * ux + gterm * (1.0 - ux * ux)
+        kxy = a * ux * uy - gterm * ux * uy
+        kyy = a * uy * uy + gterm * (1.0 - uy * uy)
+        for p in range(2):
+            rp = ri if p == 0 else rj
+            if p == 0 and e == 0:
+                continue
+            for s in range(2):
+                rs = ri if s == 0 else rj
+                if s == 0 and e == 0:
+                    continue
+                sg = 1.0 if p == s else -1.0
+                _band_add(A, rp, rs, sg * kxx)
+                _band_add(A, rp, rs + 1, sg * kxy)
+                _band_add(A, rp + 1, rs, sg * kxy)
+                _band_add(A, rp + 1, rs + 1, sg * kyy)
+    # elastoplastic hinges
+    gr = np.empty(6)
+    hs = np.empty((6, 6))
+    rows = np.empty(3, dtype=np.int64)
+    for i in range(nn - 1):
+        lb = lbar[i]
+        t, e1x, e1y, e2x, e2y = hinge_angle(xt, i, cx, cy)
+        kap = 2.0 * t / lb
+        t1, _, _, _, _ = hinge_angle(x1, i, cx, cy)
+        kap1 = 2.0 * t1 / lb
+        sig, tang, _, _ = return_map(kap, kp0[i], q0[i], eis, hard, my)
+        M = eic * kap + sig + taub * (eic + eis) * (kap1 - kap0[i]) / h
+        hp = 1.0 + t * t
+        hpp = t * hp
+        clamp = i == 0
+        l1s = e1x * e1x + e1y * e1y
+        l2s = e2x * e2x + e2y * e2y
+        g1x = -e1y / l1s
+        g1y = e1x / l1s
+        g2x = -e2y / l2s
+        g2y = e2x / l2s
+        if clamp:
+            g1x = 0.0
+            g1y = 0.0
+        # dphi/dx for nodes a, b, c
+        gr[0] = g1x
+        gr[1] = g1y
+        gr[2] = -g1x - g2x
+        gr[3] = -g1y - g2y
+        gr[4] = g2x
+        gr[5] = g2y
+        # Hessian of phi: -S1 S1^T (x) H(e1) + S2 S2^T (x) H(e2), H(e) of atan2(ey, ex)
+        hs[:, :] = 0.0
+        r4 = l2s * l2s
+        h2xx = 2.0 * e2x * e2y / r4
+        h2xy = (e2y * e2y - e2x * e2x) / r4
+        for p in range(3):
+            s2p = 0.0 if p == 0 else (-1.0 if p == 1 else 1.0)
+            for s in range(3):
+                s2s = 0.0 if s == 0 else (-1.0 if s == 1 else 1.0)
+                c = s2p * s2s
+                hs[2 * p, 2 * s] += c * h2xx
+                hs[2 * p, 2 * s + 1] += c * h2xy
+                hs[2 * p + 1, 2 * s] += c * h2xy
+                hs[2 * p + 1, 2 * s + 1] -= c * h2xx
+        if not clamp:
+            r4 = l1s * l1s
+            h1xx = 2.0 * e1x * e1y / r4
+            h1xy = (e1y * e1y - e1x * e1x) / r4
+            for p in range(2):
+                s1p = -1.0 if p == 0 else 1.0
+                for s in range(2):
+                    c = -s1p * (-1.0 if s == 0 else 1.0)
+                    hs[2 * p, 2 * s] += c * h1xx
+                    hs[2 * p, 2 * s + 1] += c * h1xy
+                    hs[2 * p + 1, 2 * s] += c * h1xy
+                    hs[2 * p + 1, 2 * s + 1] -= c * h1xx
+        for p in range(3):
+            node = i - 1 + p
+            rows[p] = 2 * (node - 1) if node >= 1 else -1
+        mh = M * hp
+        cgg = th * th * ((eic + tang) * hp * hp / lb + M * hpp) \
+            + th * taub * (eic + eis) * hp * hp / (h * lb)
+        cgh = th * th * mh
+        for p in range(3):
+            rp = rows[p]
+            if rp < 0:
+                continue
+            for d in range(2):
+                R[rp + d] += th * mh * gr[2 * p + d]
+            for s in range(3):
+                rs = rows[s]
+                if rs < 0:
+                    continue
+                for d in range(2):
+                    for d2 in range(2):
+                        a = 2 * p + d
+                        b = 2 * s + d2
+                        _band_add(A, rp + d, rs + d2, cgg * gr[a] * gr[b] + cgh * hs[a, b])
+
+
+@njit(cache=True)
+def run_reduced(n_steps, par, mass, lbar, x, v, kp, q, st):
+    """Advance ``n_steps`` theta-steps in place. Returns (status, steps done, node or -1):
+    a failed step (non-finite, faster than ``par[P_VMAX]`` m/s, or Newton not converged
+    in ``par[P_MAXIT]`` iterations to ``par[P_TOL]`` m) leaves the arrays at the last good
+    step."""
+    nn = x.shape[0]
+    nh = nn - 1
+    ndof = 2 * (nn - 1)
+    h = par[P_DT]
+    th = par[P_THETA]
+    cx = par[P_CX]
+    cy = par[P_CY]
+    tol = par[P_TOL]
+    maxit = int(par[P_MAXIT])
+    dX = np.zeros((nn, 2))
+    xt = np.empty((nn, 2))
+    x1 = np.empty((nn, 2))
+    A = np.empty((ndof, 2 * BW + 1))
+    R = np.empty(ndof)
+    kap0 = np.empty(nh)
+    len0 = np.empty(nh)
+    kpr = np.empty(nh)
+    qr = np.empty(nh)
+    relax = par[P_RELAX]
+    decay = math.exp(-relax * h)
+    eps_decay = math.exp(-par[P_EPSRATE] * h)
+    eps_target = par[P_EPS]
+    for step in range(n_steps):
+        # shortening lag and vented relaxation (exact exponentials over the step)
+        eps_state = eps_target + (st[0] - eps_target) * eps_decay
+        L0 = par[P_DX] * (1.0 - eps_state)
+        curvatures(x, lbar, cx, cy, kap0)
+        for i in range(nh):
+            if relax > 0.0:
+                kpr[i] = kap0[i] + (kp[i] - kap0[i]) * decay
+                qr[i] = q[i] * decay
+            else:
+                kpr[i] = kp[i]
+                qr[i] = q[i]
+        for e in range(nh):
+            dx = x[e + 1, 0] - x[e, 0]
+            dy = x[e + 1, 1] - x[e, 1]
+            len0[e] = math.sqrt(dx * dx + dy * dy)
+        for j in range(nn):
+            dX[j, 0] = h * v[j, 0] if j > 0 else 0.0
+            dX[j, 1] = h * v[j, 1] if j > 0 else 0.0
+        converged = False
+        for _ in range(maxit):
+            _assemble(par, mass, lbar, x, v, dX, kpr, qr, kap0, len0, L0, xt, x1, A, R)
+            for r in range(ndof):
+                R[r] = -R[r]
+            if not band_solve(A, R):
+                break
+            big = 0.0
+            for j in range(1, nn):
+                for d in range(2):
+                    dd = R[2 * (j - 1) + d]
+                    dX[j, d] += dd
+                    if not abs(dd) <= big:  # also catches NaN
+                        big = abs(dd) if math.isfinite(dd) else math.inf
+            if not math.isfinite(big):
+                break
+            if big <= tol:
+                converged = True
+                break
+        vmax = par[P_VMAX]
+        bad = -1
+        for j in range(1, nn):
+            for d in range(2):
+                vn = (dX[j, d] / h - (1.0 - th) * v[j, d]) / th
+                if not (abs(vn) <= vmax and math.isfinite(dX[j, d])):
+                    bad = j
+        if bad >= 0:
+            return NONFINITE, step, bad
+        if not converged:
+            return NO_CONVERGENCE, step, -1
+        st[0] = eps_state
+        for j in range(1, nn):
+            for d in range(2):
+                v[j, d] = (dX[j, d] / h - (1.0 - th) * v[j, d]) / th
+                x[j, d] = x[j, d] + dX[j, d]
+        # plastic update at the end-of-step curvature
+        eis = par[P_EIS]
+        hard = par[P_H]
+        my = par[P_MY]
+        for i in range(nh):
+            t, _, _, _, _ = hinge_angle(x, i, cx, cy)
+            _, _, kpn, qn = return_map(2.0 * t / lbar[i], kpr[i], qr[i], eis, hard, my)
+            kp[i] = kpn
+            q[i] = qn
+    return OK, n_steps, -1
+
+
+@njit(cache=True)
+def reduced_energy(par, mass, lbar, x, v, kp, q, st, out):
+    """Energies (J) into ``out``: kinetic, axial, bending (core and sleeve elastic),
+    hardening (``H q^2 lbar / 2``), gravity (``-m g.x``), load (``-F.x_tip + T |a - x_tip|``).
+    """
+    nn = x.shape[0]
+    kin = 0.0
+    grav = 0.0
+    for j in range(nn):
+        kin += 0.5 * mass[j] * (v[j, 0] * v[j, 0] + v[j, 1] * v[j, 1])
+        grav -= mass[j] * (par[P_GX] * x[j, 0] + par[P_GY] * x[j, 1])
+    L0 = par[P_DX] * (1.0 - st[0])
+    ax = 0.0
+    for e in range(nn - 1):
+        dx = x[e + 1, 0] - x[e, 0]
+        dy = x[e + 1, 1] - x[e, 1]
+        d = math.sqrt(dx * dx + dy * dy) - L0
+        ax += 0.5 * par[P_KAX] * d * d
+    bend = 0.0
+    hardn = 0.0
+    for i in range(nn - 1):
+        t, _, _, _, _ = hinge_angle(x, i, par[P_CX], par[P_CY])
+        kap = 2.0 * t / lbar[i]
+        bend += 0.5 * lbar[i] * (par[P_EIC] * kap * kap + par[P_EIS] * (kap - kp[i]) ** 2)
+        hardn += 0.5 * lbar[i] * par[P_H] * q[i] * q[i]
+    tx = x[nn - 1, 0]
+    ty = x[nn - 1, 1]
+    load = -(par[P_FX] * tx + par[P_FY] * ty)
+    if par[P_T] != 0.0:
+        load += par[P_T] * math.sqrt((par[P_AX] - tx) ** 2 + (par[P_AY] - ty) ** 2)
+    out[0] = kin
+    out[1] = ax
+    out[2] = bend
+    out[3] = hardn
+    out[4] = grav
+    out[5] = load

@@ -1,0 +1,551 @@
+"""A planar reduced-order jamming segment: the core rod with the sleeve lumped onto it.
+
+:class:`ReducedSegment` answers the calls of :class:`jamgym.Segment` that the envs,
+controllers and measurements use, on a model of ``n_nodes`` core nodes instead of a few
+hundred DEM particles, with a time step set by the control rate rather than by bead
+contacts:
+
+- kinematics: a planar chain, node 0 fixed and the base tangent clamped along ``axis``
+  (the DEM clamp: a hinge at node 0 whose first edge is the fixed axis, Voronoi length
+  ``dx / 2``), axial Kelvin-Voigt springs ``EA / dx`` of rest length ``dx (1 - eps(v))``;
+- bending: at every hinge the discrete curvature ``kappa = 2 tan(phi/2) / lbar`` of the
+  DEM's rod, and the moment ``M = EI_core kappa + sigma`` (+ a Kelvin-Voigt dashpot), where
+  the sleeve moment ``sigma = EI_sleeve(v) (kappa - kappa_p)`` is elastoplastic with linear
+  kinematic hardening: ``|sigma - H(v) q| <= M_y(v)``, the plastic curvature ``kappa_p`` and
+  the back-curvature ``q`` updated by a return mapping (backward Euler, consistent tangent);
+- shape locking: ``kappa_p`` persists as long as the vacuum holds, so a jammed segment
+  bent beyond yield keeps a residual shape when the load goes; the core is elastic and
+  pulls back, so the residual curvature is ``EI_s kappa_p / (EI_c + EI_s)``;
+- venting: a vented granular sleeve flows, so its memory fades: ``kappa_p`` relaxes toward
+  the current curvature and ``q`` toward 0 at the rate ``vent_relax_rate * (1 - g(v))``
+  (1/s; a Maxwell fluid: a vented sleeve carries no static moment, and jamming a bent
+  segment locks the shape it has instead of straightening it);
+- time stepping: implicit Euler (default) or implicit midpoint on all forces, Newton's
+  method with a banded solve of the ``2 (n_nodes - 1)`` free coordinates; stable at
+  control-rate steps (1e-3 .. 1e-2 s) at full vacuum.
+
+Not yet: calibration from the DEM (every default marked *placeholder* below is a guess of
+the right order, to be fitted), the 3D model, env integration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ._checks import as_vector, check_choice, check_int, check_real
+from .kernels import reduced as _rk
+from .world import SimulationError
+
+if TYPE_CHECKING:
+    from .segment import SegmentConfig
+
+__all__ = ["ReducedConfig", "ReducedSegment"]
+
+
+@dataclass(frozen=True)
+class ReducedConfig:
+    """Parameters of the planar reduced-order segment (SI units). Defaults marked
+    *placeholder* are of the right order for ``SegmentConfig()`` but not calibrated.
+
+    Geometry and core (:meth:`from_segment` copies them from a DEM config)
+        length: core length L from the clamped base node to the tip node, m.
+        n_nodes: number of chain nodes (>= 3).
+        core_EI: elastic bending stiffness of the core, N m^2.
+        core_EA: axial stiffness of the core, N (springs ``EA / dx``).
+        mass: total moving mass of core, sleeve and membrane, kg, lumped on the nodes
+            (``mass / (n_nodes - 1)`` each, half at the two ends; the base node's half
+            rests on the clamp).
+        axis: unit vector from base to tip (default down, (0, -1)).
+        tendon_offset: distance of the tendon anchor from the base node along the left
+            normal of the axis, m (the DEM's default: the outer radius, 16.2 mm).
+
+    Sleeve, a vacuum-dependent elastoplastic law per hinge, with the shape
+    ``g(v) = v ** exponent`` (power law; exponent 1 = linear)
+        sleeve_EI_vented, sleeve_EI_jammed: elastic bending stiffness of the sleeve at
+            v = 0 and v = 1, N m^2; ``EI_s(v) = EI_vented + (EI_jammed - EI_vented)
+            g_EI(v)`` (*placeholders* 5e-4, 2e-2).
+        stiffness_exponent: exponent of ``g_EI``.
+        yield_moment_vented, yield_moment_jammed: sleeve yield moment ``M_y`` at v = 0 and
+            v = 1, N m, interpolated with ``g_y(v) = v ** yield_exponent``
+            (*placeholders* 0, 5e-3).
+        yield_exponent: exponent of ``g_y``.
+        hardening_ratio: post-yield slope of the sleeve moment over its elastic slope,
+            in [0, 1) (kinematic hardening modulus ``H = r EI_s / (1 - r)``; *placeholder*).
+        vent_relax_rate: rate at which a vented sleeve forgets its plastic state, 1/s,
+            scaled by ``1 - g_EI(v)`` (0 at full vacuum; 0 disables; *placeholder*).
+
+    Vacuum-induced axial shortening (the jammed sleeve squeezes the core)
+        shortening_jammed: axial strain at v = 1 (compression positive), scaled by
+            ``v ** shortening_exponent`` (*placeholder*).
+        shortening_exponent: its exponent.
+        shortening_time: time constant of the shortening's lag behind the vacuum, s (0:
+            instant). The vacuum itself follows :meth:`ReducedSegment.set_vacuum` at once,
+            like :meth:`jamgym.Segment.set_vacuum` (the envs model the pneumatic lag).
+
+    Damping
+        damping_rate: mass-proportional damping rate, 1/s (force ``-rate m v``).
+        bending_retardation: Kelvin-Voigt time of the hinges, s: the dashpot moment is
+            ``tau (EI_c + EI_s(v)) dkappa/dt`` (damping ratio ``tau omega / 2``).
+        axial_retardation: Kelvin-Voigt time of the axial springs, s.
+
+    Loads and time stepping
+        gravity: gravitational acceleration, m/s^2 (default 9.81 along the axis).
+        dt: time step, s (not bound by the stiffness: the integrator is implicit).
+        integrator: ``"euler"`` (implicit Euler: robust, damps the stiff modes) or
+            ``"midpoint"`` (implicit midpoint: conserves energy, for undamped checks).
+        newton_tol: Newton's convergence tolerance on the position update, relative to
+            ``length``.
+        max_newton: Newton iterations allowed per step.
+    """
+
+    length: float = 0.15
+    n_nodes: int = 21
+    core_EI: float = 1.0e6 * 0.25 * math.pi * 5e-3**4
+    core_EA: float = 1.0e6 * math.pi * 5e-3**2
+    mass: float = 0.111
+    axis: tuple[float, float] = (0.0, -1.0)
+    tendon_offset: float = 0.0162
+
+    sleeve_EI_vented: float = 5e-4
+    sleeve_EI_jammed: float = 2e-2
+    stiffness_exponent: float = 1.0
+    yield_moment_vented: float = 0.0
+    yield_moment_jammed: float = 5e-3
+    yield_exponent: float = 1.0
+    hardening_ratio: float = 0.1
+    vent_relax_rate: float = 20.0
+
+    shortening_jammed: float = 0.01
+    shortening_exponent: float = 1.0
+    shortening_time: float = 0.02
+
+    damping_rate: float = 1.0
+    bending_retardation: float = 2e-3
+    axial_retardation: float = 1e-4
+
+    gravity: tuple[float, float] | None = None
+    dt: float = 1e-3
+    integrator: str = "euler"
+    newton_tol: float = 1e-10
+    max_newton: int = 40
+
+    def __post_init__(self) -> None:
+        c = "ReducedConfig."
+        check_real(c + "length", self.length, 0.0, None, lo_open=True)
+        check_int(c + "n_nodes", self.n_nodes, 3, 10000)
+        check_real(c + "core_EI", self.core_EI, 0.0, None, lo_open=True)
+        check_real(c + "core_EA", self.core_EA, 0.0, None, lo_open=True)
+        check_real(c + "mass", self.mass, 0.0, None, lo_open=True)
+        ax = np.asarray(self.axis, dtype=float)
+        if ax.shape != (2,) or not np.isfinite(ax).all() or float(np.hypot(*ax)) == 0.0:
+            raise ValueError(f"{c}axis={self.axis!r} must be a non-zero finite 2-vector")
+        n = math.hypot(float(ax[0]), float(ax[1]))
+        object.__setattr__(self, "axis", (float(ax[0]) / n, float(ax[1]) / n))
+        check_real(c + "tendon_offset", self.tendon_offset, 0.0, None)
+        check_real(c + "sleeve_EI_vented", self.sleeve_EI_vented, 0.0, None)
+        check_real(c + "sleeve_EI_jammed", self.sleeve_EI_jammed, 0.0, None)
+        check_real(c + "stiffness_exponent", self.stiffness_exponent, 0.0, None, lo_open=True)
+        check_real(c + "yield_moment_vented", self.yield_moment_vented, 0.0, None)
+        check_real(c + "yield_moment_jammed", self.yield_moment_jammed, 0.0, None)
+        check_real(c + "yield_exponent", self.yield_exponent, 0.0, None, lo_open=True)
+        check_real(c + "hardening_ratio", self.hardening_ratio, 0.0, 1.0, hi_open=True)
+        check_real(c + "vent_relax_rate", self.vent_relax_rate, 0.0, None)
+        check_real(c + "shortening_jammed", self.shortening_jammed, -0.5, 0.5)
+        check_real(c + "shortening_exponent", self.shortening_exponent, 0.0, None,
+                   lo_open=True)
+        check_real(c + "shortening_time", self.shortening_time, 0.0, None)
+        check_real(c + "damping_rate", self.damping_rate, 0.0, None)
+        check_real(c + "bending_retardation", self.bending_retardation, 0.0, None)
+        check_real(c + "axial_retardation", self.axial_retardation, 0.0, None)
+        object.__setattr__(self, "_gravity_defaulted", self.gravity is None)
+        if self.gravity is None:
+            object.__setattr__(self, "gravity", tuple(9.81 * a for a in self.axis))
+        g = np.asarray(self.gravity, dtype=float)
+        if g.shape != (2,) or not np.isfinite(g).all():
+            raise ValueError(f"{c}gravity={self.gravity!r} must be a finite 2-vector, m/s^2")
+        object.__setattr__(self, "gravity", (float(g[0]), float(g[1])))
+        check_real(c + "dt", self.dt, 0.0, 1.0, lo_open=True)
+        check_choice(c + "integrator", self.integrator, ("euler", "midpoint"))
+        check_real(c + "newton_tol", self.newton_tol, 0.0, 1e-3, lo_open=True)
+        check_int(c + "max_newton", self.max_newton, 1, 1000)
+
+    # ----------------------------------------------------------------- derived quantities
+    @property
+    def dx(self) -> float:
+        """Rest node spacing at zero vacuum, m."""
+        return self.length / (self.n_nodes - 1)
+
+    @property
+    def hardening_modulus_jammed(self) -> float:
+        """Kinematic hardening modulus ``H`` at v = 1, N m^2."""
+        return self.hardening_modulus(1.0)
+
+    def stiffness_shape(self, vacuum: float) -> float:
+        """``g_EI(v)``, in [0, 1]."""
+        return float(vacuum) ** self.stiffness_exponent
+
+    def sleeve_EI(self, vacuum: float) -> float:
+        """Elastic bending stiffness of the sleeve at ``vacuum``, N m^2."""
+        return self.sleeve_EI_vented + (self.sleeve_EI_jammed - self.sleeve_EI_vented) \
+            * self.stiffness_shape(vacuum)
+
+    def yield_moment(self, vacuum: float) -> float:
+        """Sleeve yield moment ``M_y(v)``, N m."""
+        return self.yield_moment_vented + (self.yield_moment_jammed - self.yield_moment_vented) \
+            * float(vacuum) ** self.yield_exponent
+
+    def hardening_modulus(self, vacuum: float) -> float:
+        """Kinematic hardening modulus ``H(v) = r EI_s(v) / (1 - r)``, N m^2."""
+        r = self.hardening_ratio
+        return r * self.sleeve_EI(vacuum) / (1.0 - r)
+
+    def shortening(self, vacuum: float) -> float:
+        """Steady axial shortening strain at ``vacuum`` (compression positive)."""
+        return self.shortening_jammed * float(vacuum) ** self.shortening_exponent
+
+    def with_(self, **changes) -> ReducedConfig:
+        """A validated copy with some fields changed (a default gravity follows a new
+        ``axis``)."""
+        if "axis" in changes and "gravity" not in changes and \
+                getattr(self, "_gravity_defaulted", False):
+            changes = {**changes, "gravity": None}
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """Plain dict of the fields."""
+        return asdict(self)
+
+    @classmethod
+    def from_segment(cls, cfg: SegmentConfig, mass: float | None = None, seed: int = 0,
+                     **changes) -> ReducedConfig:
+        """The reduced model of the planar DEM segment ``cfg`` (a ``SegmentConfig``):
+        the same length, node count, core EI and EA, axis, gravity, tendon anchor and
+        total moving mass (``mass``, kg; if None: the bare core's ``rho A L`` when
+        ``cfg.sleeve`` is False, else the non-fixed particles' true mass of
+        ``Segment(cfg, seed, relax=False)``, which builds the packing: seconds).
+        ``changes`` set other fields (the sleeve law: placeholders until calibrated)."""
+        from .segment import Segment, SegmentConfig
+
+        if not isinstance(cfg, SegmentConfig):
+            raise TypeError(f"cfg must be a SegmentConfig, got {type(cfg).__name__}")
+        if cfg.dim != 2:
+            raise ValueError(f"SegmentConfig.dim={cfg.dim}: ReducedSegment is planar "
+                             "(dim=2) for now")
+        if mass is None:
+            if not cfg.sleeve:
+                mass = cfg.core_density * cfg.area * cfg.length
+            else:
+                seg = Segment(cfg, seed=seed, relax=False)
+                free = ~np.asarray(seg.world.fixed, dtype=bool)
+                mass = float(seg._true_mass[free].sum())
+        off = cfg.outer_radius if cfg.tendon_offset is None else cfg.tendon_offset
+        base = dict(length=cfg.length, n_nodes=cfg.n_core,
+                    core_EI=cfg.EI if cfg.core_bending else 1e-12 * cfg.EA * cfg.length**2,
+                    core_EA=cfg.EA, mass=float(mass), axis=tuple(cfg.axis),
+                    gravity=tuple(cfg.gravity), tendon_offset=float(off))
+        if not cfg.sleeve:
+            base.update(sleeve_EI_vented=0.0, sleeve_EI_jammed=0.0, yield_moment_vented=0.0,
+                        yield_moment_jammed=0.0, shortening_jammed=0.0)
+        base.update(changes)
+        return cls(**base)
+
+
+class ReducedSegment:
+    """The planar reduced-order segment (see the module docstring and
+    :class:`ReducedConfig`), with :class:`jamgym.Segment`'s interface.
+
+    Args:
+        config: the parameters (default: ``ReducedConfig()``).
+        seed: kept for the interface (the model draws nothing at random).
+    """
+
+    MAX_SPEED = 50.0  # m/s, as Segment: nothing in a soft segment moves this fast
+
+    def __init__(self, config: ReducedConfig | None = None, seed: int = 0) -> None:
+        self.config = cfg = ReducedConfig() if config is None else config
+        if not isinstance(cfg, ReducedConfig):
+            raise TypeError(f"config must be a ReducedConfig, got {type(cfg).__name__}")
+        self.seed = int(seed)
+        n = cfg.n_nodes
+        self._a = np.asarray(cfg.axis, dtype=float)
+        self._nrm = np.array([-self._a[1], self._a[0]])
+        self._x = np.ascontiguousarray(np.arange(n)[:, None] * cfg.dx * self._a[None, :])
+        self._v = np.zeros((n, 2))
+        self._kp = np.zeros(n - 1)
+        self._q = np.zeros(n - 1)
+        self._st = np.zeros(1)  # axial shortening strain
+        m = np.full(n, cfg.mass / (n - 1))
+        m[0] *= 0.5
+        m[-1] *= 0.5
+        self._node_mass = m
+        self._mass = m.copy()
+        self._lbar = np.full(n - 1, cfg.dx)
+        self._lbar[0] = 0.5 * cfg.dx
+        self._vacuum = 0.0
+        self._tip_force = np.zeros(2)
+        self._payload = 0.0
+        self._tension = 0.0
+        self._steps = 0
+        self._par = np.zeros(_rk.N_PAR)
+        p = self._par
+        p[_rk.P_DT] = cfg.dt
+        p[_rk.P_THETA] = 1.0 if cfg.integrator == "euler" else 0.5
+        p[_rk.P_EIC] = cfg.core_EI
+        p[_rk.P_KAX] = cfg.core_EA / cfg.dx
+        p[_rk.P_DX] = cfg.dx
+        p[_rk.P_TAUB] = cfg.bending_retardation
+        p[_rk.P_TAUA] = cfg.axial_retardation
+        p[_rk.P_ALPHA] = cfg.damping_rate
+        p[_rk.P_GX], p[_rk.P_GY] = cfg.gravity
+        p[_rk.P_AX], p[_rk.P_AY] = self.tendon_anchor
+        p[_rk.P_CX], p[_rk.P_CY] = self._a * cfg.dx
+        p[_rk.P_EPSRATE] = math.inf if cfg.shortening_time == 0 else 1.0 / cfg.shortening_time
+        p[_rk.P_TOL] = cfg.newton_tol * cfg.length
+        p[_rk.P_VMAX] = self.MAX_SPEED
+        p[_rk.P_MAXIT] = cfg.max_newton
+        self._apply()
+
+    # ------------------------------------------------------------------ parameters
+    def _apply(self) -> None:
+        cfg, p, v = self.config, self._par, self._vacuum
+        p[_rk.P_EIS] = cfg.sleeve_EI(v)
+        p[_rk.P_H] = cfg.hardening_modulus(v)
+        p[_rk.P_MY] = cfg.yield_moment(v)
+        p[_rk.P_RELAX] = cfg.vent_relax_rate * (1.0 - cfg.stiffness_shape(v))
+        p[_rk.P_EPS] = cfg.shortening(v)
+        p[_rk.P_FX], p[_rk.P_FY] = self._tip_force
+        p[_rk.P_T] = self._tension
+        self._mass[:] = self._node_mass
+        self._mass[-1] += self._payload
+
+    # ------------------------------------------------------------------ loads
+    def set_vacuum(self, level: float) -> None:
+        """Vacuum level in [0, 1] (0 vented, 1 full vacuum); acts at once."""
+        self._vacuum = check_real("vacuum", level, 0.0, 1.0)
+        self._apply()
+
+    @property
+    def vacuum(self) -> float:
+        """Current vacuum level in [0, 1]."""
+        return self._vacuum
+
+    def set_tip_force(self, force) -> None:
+        """External force on the tip node, N (world frame, 2 components)."""
+        f = np.asarray(force, dtype=float)
+        if f.shape != (2,) or not np.isfinite(f).all():
+            raise ValueError(f"tip force must be 2 finite components, got {force!r}")
+        self._tip_force = f.copy()
+        self._apply()
+
+    def set_payload(self, mass: float) -> None:
+        """Hang a payload of ``mass`` kg at the tip (its weight and inertia)."""
+        self._payload = check_real("payload", mass, 0.0, None)
+        self._apply()
+
+    @property
+    def tendon_anchor(self) -> np.ndarray:
+        """Anchor of the tendon beside the base, m: ``tendon_offset`` along the left
+        normal of the axis (as :attr:`jamgym.Segment.tendon_anchor`)."""
+        return self.config.tendon_offset * self._nrm
+
+    @property
+    def tendon_anchors(self) -> np.ndarray:
+        """All tendon anchors, m, shape (1, 2)."""
+        return self.tendon_anchor[None, :]
+
+    @property
+    def n_tendons(self) -> int:
+        """Number of tendons (1 in the plane)."""
+        return 1
+
+    def set_tendon_tension(self, tension: float) -> None:
+        """Tendon tension, N (>= 0): pulls the tip toward :attr:`tendon_anchor`."""
+        self._tension = check_real("tendon tension", tension, 0.0, None)
+        self._apply()
+
+    def set_tendon_tensions(self, tensions) -> None:
+        """Tension of every tendon, N (>= 0), shape (1,)."""
+        t = np.asarray(tensions, dtype=float).reshape(-1)
+        if t.shape != (1,) or not np.isfinite(t).all() or (t < 0).any():
+            raise ValueError(f"tendon tensions must be 1 finite value >= 0 N, got {tensions!r}")
+        self.set_tendon_tension(float(t[0]))
+
+    @property
+    def tendon_tensions(self) -> np.ndarray:
+        """Tension of every tendon, N, shape (1,)."""
+        return np.array([self._tension])
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` time steps. Raises :class:`jamgym.SimulationError` (the state
+        stays at the last good step) if a step diverges or Newton fails to converge."""
+        n = check_int("n", n, 0, None)
+        if n == 0:
+            return
+        status, done, node = _rk.run_reduced(n, self._par, self._mass, self._lbar, self._x,
+                                             self._v, self._kp, self._q, self._st)
+        self._steps += int(done)
+        if status != _rk.OK:
+            what = (f"node {node} became non-finite or faster than {self.MAX_SPEED:g} m/s"
+                    if status == _rk.NONFINITE else
+                    f"Newton's method did not converge in {self.config.max_newton} "
+                    "iterations")
+            raise SimulationError(
+                f"reduced segment diverged: {what} at step {self._steps + 1} (t = "
+                f"{self.time:.6g} s); reduce dt (now {self.config.dt:g} s) or check the loads",
+                step=self._steps, particle=int(node))
+
+    def run(self, duration: float) -> None:
+        """Advance ``duration`` simulated seconds (rounded to whole steps)."""
+        duration = check_real("duration", duration, 0.0, None)
+        self.step(int(round(duration / self.config.dt)))
+
+    @property
+    def time(self) -> float:
+        """Simulated time, s."""
+        return self._steps * self.config.dt
+
+    @property
+    def dt(self) -> float:
+        """Time step, s."""
+        return self.config.dt
+
+    # ------------------------------------------------------------------ observation
+    @property
+    def dim(self) -> int:
+        """2 (planar)."""
+        return 2
+
+    @property
+    def normal(self) -> np.ndarray:
+        """Left normal of the rest axis: the direction of tip deflections."""
+        return self._nrm.copy()
+
+    @property
+    def frame(self) -> np.ndarray:
+        """Rest frame rows (axis, left normal)."""
+        return np.array([self._a, self._nrm])
+
+    @property
+    def mass(self) -> float:
+        """Total mass of the segment, kg (the payload not included)."""
+        return float(self.config.mass)
+
+    def core_positions(self) -> np.ndarray:
+        """Node positions, m, shape (n_nodes, 2)."""
+        return self._x.copy()
+
+    def core_velocities(self) -> np.ndarray:
+        """Node velocities, m/s, shape (n_nodes, 2)."""
+        return self._v.copy()
+
+    def tip_position(self) -> np.ndarray:
+        """Tip node position, m."""
+        return self._x[-1].copy()
+
+    def tip_deflection(self) -> float:
+        """Tip displacement along :attr:`normal`, m."""
+        d = self._x[-1] - self._x[0]
+        return float(d[0] * self._nrm[0] + d[1] * self._nrm[1])
+
+    def tip_lateral(self) -> np.ndarray:
+        """Tip displacement across the rest axis, (along the left normal,), m."""
+        return np.array([self.tip_deflection()])
+
+    def curvature(self) -> np.ndarray:
+        """Discrete curvature ``2 tan(phi/2) / lbar`` at each hinge (nodes 0..n-2), 1/m."""
+        out = np.empty(self.config.n_nodes - 1)
+        _rk.curvatures(self._x, self._lbar, self._par[_rk.P_CX], self._par[_rk.P_CY], out)
+        return out
+
+    def plastic_curvature(self) -> np.ndarray:
+        """Plastic curvature ``kappa_p`` of the sleeve at each hinge, 1/m."""
+        return self._kp.copy()
+
+    def sleeve_moment(self) -> np.ndarray:
+        """Elastic sleeve moment ``EI_s(v) (kappa - kappa_p)`` at each hinge, N m."""
+        return self._par[_rk.P_EIS] * (self.curvature() - self._kp)
+
+    @property
+    def shortening(self) -> float:
+        """Current axial shortening strain (compression positive)."""
+        return float(self._st[0])
+
+    def energy(self) -> dict:
+        """Energy by kind, J: kinetic, bond (axial springs), bending (core and sleeve,
+        elastic), hardening (stored by kinematic hardening), gravity (relative to the
+        origin, payload included), load (potential of the tip force and the tendon), total.
+        """
+        out = np.zeros(6)
+        _rk.reduced_energy(self._par, self._mass, self._lbar, self._x, self._v, self._kp,
+                           self._q, self._st, out)
+        e = dict(zip(("kinetic", "bond", "bending", "hardening", "gravity", "load"),
+                     (float(z) for z in out), strict=True))
+        e["total"] = float(sum(e.values()))
+        return e
+
+    # ------------------------------------------------------------------ state
+    _KEYS = ("x", "v", "kappa_p", "q", "shortening", "steps", "vacuum", "tip_force",
+             "payload", "tendon", "config")
+
+    def get_state(self) -> dict:
+        """Full state (restoring it continues the same trajectory bit for bit)."""
+        return {"x": self._x.copy(), "v": self._v.copy(), "kappa_p": self._kp.copy(),
+                "q": self._q.copy(), "shortening": float(self._st[0]), "steps": self._steps,
+                "vacuum": self._vacuum, "tip_force": self._tip_force.copy(),
+                "payload": self._payload, "tendon": self._tension, "config": self.config}
+
+    def check_state(self, state: dict) -> None:
+        """Raise (``TypeError``/``ValueError`` naming what is wrong) unless ``state`` is a
+        :meth:`get_state` of a segment of the same configuration. Changes nothing."""
+        if not isinstance(state, dict):
+            raise TypeError(f"state must be a dict from ReducedSegment.get_state(), got "
+                            f"{type(state).__name__}")
+        missing = [k for k in self._KEYS if k not in state]
+        if missing:
+            raise ValueError(f"state lacks {missing}: not a ReducedSegment.get_state()")
+        if state["config"] != self.config:
+            theirs, mine = state["config"], self.config
+            if isinstance(theirs, ReducedConfig):
+                diff = [f"{f.name}={getattr(theirs, f.name)!r} (this segment: "
+                        f"{getattr(mine, f.name)!r})" for f in fields(mine)
+                        if getattr(theirs, f.name) != getattr(mine, f.name)]
+            else:
+                diff = [f"a {type(theirs).__name__}, not a ReducedConfig"]
+            raise ValueError("state['config'] is another segment's configuration: "
+                             + ", ".join(diff))
+        n = self.config.n_nodes
+        for key, shape in (("x", (n, 2)), ("v", (n, 2)), ("kappa_p", (n - 1,)),
+                           ("q", (n - 1,))):
+            a = np.asarray(state[key])
+            if a.shape != shape or a.dtype.kind != "f" or not np.isfinite(a).all():
+                raise ValueError(f"state[{key!r}] must be a finite float array of shape "
+                                 f"{shape}, got shape {a.shape}")
+        if not np.array_equal(np.asarray(state["x"])[0], self._x[0]):
+            raise ValueError("state['x'][0] moves the clamped base node")
+        check_real("state['shortening']", state["shortening"], -0.5, 0.5)
+        check_int("state['steps']", state["steps"], 0, None)
+        check_real("state['vacuum']", state["vacuum"], 0.0, 1.0)
+        check_real("state['payload']", state["payload"], 0.0, None)
+        check_real("state['tendon']", state["tendon"], 0.0, None)
+        as_vector("state['tip_force']", state["tip_force"], 2)
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from :meth:`get_state` (checked first by :meth:`check_state`:
+        a refused state leaves the segment unchanged)."""
+        self.check_state(state)
+        self._x[:] = state["x"]
+        self._v[:] = state["v"]
+        self._kp[:] = state["kappa_p"]
+        self._q[:] = state["q"]
+        self._st[0] = state["shortening"]
+        self._steps = int(state["steps"])
+        self._vacuum = float(state["vacuum"])
+        self._tip_force = np.array(state["tip_force"], dtype=float)
+        self._payload = float(state["payload"])
+        self._tension = float(state["tendon"])
+        self._apply()
