@@ -21,8 +21,12 @@ contacts:
   (1/s; a Maxwell fluid: a vented sleeve carries no static moment, and jamming a bent
   segment locks the shape it has instead of straightening it);
 - time stepping: implicit Euler (default) or implicit midpoint on all forces, Newton's
-  method with a banded solve of the ``2 (n_nodes - 1)`` free coordinates; stable at
-  control-rate steps (1e-3 .. 1e-2 s) at full vacuum.
+  method (consistent tangent, banded solve of the ``2 (n_nodes - 1)`` free coordinates,
+  step limiter and line search; a step that still fails is retried as 2..16 sub-steps);
+  stable at control-rate steps (1e-3 .. 5e-2 s) at full vacuum. Implicit Euler damps:
+  at ``dt = 1e-2`` s its numerical damping ratio of the jammed first mode (26 rad/s) is
+  about ``omega dt / 2 = 0.13``; dynamics to be compared with the DEM want ``dt = 1e-3``
+  or ``integrator="midpoint"``.
 
 Not yet: calibration from the DEM (every default marked *placeholder* below is a guess of
 the right order, to be fitted), the 3D model, env integration.
@@ -54,7 +58,8 @@ class ReducedConfig:
     Geometry and core (:meth:`from_segment` copies them from a DEM config)
         length: core length L from the clamped base node to the tip node, m.
         n_nodes: number of chain nodes (>= 3).
-        core_EI: elastic bending stiffness of the core, N m^2.
+        core_EI: elastic bending stiffness of the core, N m^2 (0: the proposal's core
+            without bending).
         core_EA: axial stiffness of the core, N (springs ``EA / dx``).
         mass: total moving mass of core, sleeve and membrane, kg, lumped on the nodes
             (``mass / (n_nodes - 1)`` each, half at the two ends; the base node's half
@@ -137,7 +142,7 @@ class ReducedConfig:
         c = "ReducedConfig."
         check_real(c + "length", self.length, 0.0, None, lo_open=True)
         check_int(c + "n_nodes", self.n_nodes, 3, 10000)
-        check_real(c + "core_EI", self.core_EI, 0.0, None, lo_open=True)
+        check_real(c + "core_EI", self.core_EI, 0.0, None)
         check_real(c + "core_EA", self.core_EA, 0.0, None, lo_open=True)
         check_real(c + "mass", self.mass, 0.0, None, lo_open=True)
         ax = np.asarray(self.axis, dtype=float)
@@ -244,7 +249,7 @@ class ReducedConfig:
                 mass = float(seg._true_mass[free].sum())
         off = cfg.outer_radius if cfg.tendon_offset is None else cfg.tendon_offset
         base = dict(length=cfg.length, n_nodes=cfg.n_core,
-                    core_EI=cfg.EI if cfg.core_bending else 1e-12 * cfg.EA * cfg.length**2,
+                    core_EI=cfg.EI if cfg.core_bending else 0.0,
                     core_EA=cfg.EA, mass=float(mass), axis=tuple(cfg.axis),
                     gravity=tuple(cfg.gravity), tendon_offset=float(off))
         if not cfg.sleeve:
@@ -290,6 +295,7 @@ class ReducedSegment:
         self._payload = 0.0
         self._tension = 0.0
         self._steps = 0
+        self._stats = np.zeros(1, dtype=np.int64)  # steps split into sub-steps
         self._par = np.zeros(_rk.N_PAR)
         p = self._par
         p[_rk.P_DT] = cfg.dt
@@ -387,13 +393,14 @@ class ReducedSegment:
         if n == 0:
             return
         status, done, node = _rk.run_reduced(n, self._par, self._mass, self._lbar, self._x,
-                                             self._v, self._kp, self._q, self._st)
+                                             self._v, self._kp, self._q, self._st,
+                                             self._stats)
         self._steps += int(done)
         if status != _rk.OK:
             what = (f"node {node} became non-finite or faster than {self.MAX_SPEED:g} m/s"
                     if status == _rk.NONFINITE else
                     f"Newton's method did not converge in {self.config.max_newton} "
-                    "iterations")
+                    f"iterations, even in {2 ** _rk.MAX_SPLIT} sub-steps")
             raise SimulationError(
                 f"reduced segment diverged: {what} at step {self._steps + 1} (t = "
                 f"{self.time:.6g} s); reduce dt (now {self.config.dt:g} s) or check the loads",
@@ -403,6 +410,12 @@ class ReducedSegment:
         """Advance ``duration`` simulated seconds (rounded to whole steps)."""
         duration = check_real("duration", duration, 0.0, None)
         self.step(int(round(duration / self.config.dt)))
+
+    @property
+    def split_steps(self) -> int:
+        """Steps whose Newton solve failed at ``dt`` and were taken as 2..16 sub-steps
+        (since construction; not part of the state)."""
+        return int(self._stats[0])
 
     @property
     def time(self) -> float:

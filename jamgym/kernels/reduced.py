@@ -11,12 +11,14 @@ A chain of ``N`` nodes (node 0 fixed, the base tangent clamped as in the DEM cor
   back-curvature), and, while vented, the relaxation ``kp -> kappa``, ``q -> 0`` at a rate
   (1/s),
 - mass-proportional damping, gravity, a tip force and a tendon pulling the tip toward a
-  fixed anchor.
+  fixed anchor with its tension (within ``TENDON_REG`` node spacings of the anchor, where
+  the direction becomes singular, a linear spring of the same force at that distance).
 
 Time stepping: the theta-method (``theta = 1`` implicit Euler, ``0.5`` implicit midpoint)
 on every force, solved by Newton's method with the consistent (elastoplastic) tangent and a
-banded LU (half bandwidth 5) of the ``2 (N - 1)`` free coordinates: the step is not bound
-by the stiffness. Per step, with ``dX = x1 - x0``::
+banded LU (half bandwidth 5) of the ``2 (N - 1)`` free coordinates, each update limited
+to ``MAX_UPDATE`` node spacings, with a backtracking line search on the residual: the step
+is not bound by the stiffness. Per step, with ``dX = x1 - x0``::
 
     m (dX - h v0) / h^2 - theta F(x0 + theta dX, dX / h) = 0,   v1 = (dX/h - (1-theta) v0)/theta
 
@@ -39,6 +41,12 @@ N_PAR = 26
 
 OK, NONFINITE, NO_CONVERGENCE = 0, 1, 2
 BW = 5  # half bandwidth of the Jacobian in coordinates (a hinge couples 3 nodes)
+#: within this many node spacings of its anchor the tendon acts as a linear spring
+TENDON_REG = 0.5
+#: largest Newton update of a node per iteration, in node spacings (a step limiter)
+MAX_UPDATE = 0.25
+#: a step whose Newton solve fails is retried as up to 2^MAX_SPLIT sub-steps
+MAX_SPLIT = 4
 
 
 @njit(cache=True)
@@ -116,11 +124,10 @@ def band_solve(A, b):
 
 
 @njit(cache=True)
-def _assemble(par, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A, R):
+def _assemble(par, h, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A, R):
     """Residual ``R`` and banded Jacobian ``A`` of the theta-step at the increment ``dX``
-    (axial rest length ``L0``, m)."""
+    (step ``h``, s; axial rest length ``L0``, m)."""
     nn = x0.shape[0]
-    h = par[P_DT]
     th = par[P_THETA]
     eic = par[P_EIC]
     eis = par[P_EIS]
@@ -155,10 +162,11 @@ def _assemble(par, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A, R
         dx = par[P_AX] - xt[nn - 1, 0]
         dy = par[P_AY] - xt[nn - 1, 1]
         rr = math.sqrt(dx * dx + dy * dy)
-        if rr > 0.0:
+        rreg = TENDON_REG * par[P_DX]
+        r0 = 2 * (nn - 2)
+        if rr > rreg:
             ux = dx / rr
             uy = dy / rr
-            r0 = 2 * (nn - 2)
             R[r0] -= th * T * ux
             R[r0 + 1] -= th * T * uy
             c = th * th * T / rr
@@ -166,6 +174,12 @@ def _assemble(par, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A, R
             _band_add(A, r0, r0 + 1, -c * ux * uy)
             _band_add(A, r0 + 1, r0, -c * ux * uy)
             _band_add(A, r0 + 1, r0 + 1, c * (1.0 - uy * uy))
+        else:  # the tip at the anchor: a linear spring T / rreg (no singular direction)
+            c = T / rreg
+            R[r0] -= th * c * dx
+            R[r0 + 1] -= th * c * dy
+            _band_add(A, r0, r0, th * th * c)
+            _band_add(A, r0 + 1, r0 + 1, th * th * c)
     # axial Kelvin-Voigt springs, edge e = (e, e + 1)
     for e in range(nn - 1):
         dx = xt[e + 1, 0] - xt[e, 0]
@@ -284,96 +298,161 @@ def _assemble(par, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A, R
 
 
 @njit(cache=True)
-def run_reduced(n_steps, par, mass, lbar, x, v, kp, q, st):
-    """Advance ``n_steps`` theta-steps in place. Returns (status, steps done, node or -1):
-    a failed step (non-finite, faster than ``par[P_VMAX]`` m/s, or Newton not converged
-    in ``par[P_MAXIT]`` iterations to ``par[P_TOL]`` m) leaves the arrays at the last good
-    step."""
+def theta_step(h, par, mass, lbar, x, v, kp, q, st, dX, trial, xt, x1, A, R, rhs, kap0, len0,
+               kpr, qr):
+    """One theta-step of ``h`` seconds in place (the other arrays are work space). Returns
+    (status, node or -1); on failure ``x, v, kp, q, st`` are unchanged."""
     nn = x.shape[0]
     nh = nn - 1
     ndof = 2 * (nn - 1)
-    h = par[P_DT]
     th = par[P_THETA]
     cx = par[P_CX]
     cy = par[P_CY]
     tol = par[P_TOL]
     maxit = int(par[P_MAXIT])
+    cap = MAX_UPDATE * par[P_DX]
+    relax = par[P_RELAX]
+    decay = math.exp(-relax * h)
+    eps_target = par[P_EPS]
+    # shortening lag and vented relaxation (exact exponentials over the step)
+    eps_state = eps_target + (st[0] - eps_target) * math.exp(-par[P_EPSRATE] * h)
+    L0 = par[P_DX] * (1.0 - eps_state)
+    curvatures(x, lbar, cx, cy, kap0)
+    for i in range(nh):
+        if relax > 0.0:
+            kpr[i] = kap0[i] + (kp[i] - kap0[i]) * decay
+            qr[i] = q[i] * decay
+        else:
+            kpr[i] = kp[i]
+            qr[i] = q[i]
+    for e in range(nh):
+        dx = x[e + 1, 0] - x[e, 0]
+        dy = x[e + 1, 1] - x[e, 1]
+        len0[e] = math.sqrt(dx * dx + dy * dy)
+    for j in range(nn):
+        dX[j, 0] = h * v[j, 0] if j > 0 else 0.0
+        dX[j, 1] = h * v[j, 1] if j > 0 else 0.0
+    converged = False
+    _assemble(par, h, mass, lbar, x, v, dX, kpr, qr, kap0, len0, L0, xt, x1, A, R)
+    n0 = 0.0
+    for r in range(ndof):
+        n0 += R[r] * R[r]
+    for _ in range(maxit):
+        for r in range(ndof):
+            rhs[r] = -R[r]
+        if not band_solve(A, rhs):
+            break
+        big = 0.0
+        for r in range(ndof):
+            if not abs(rhs[r]) <= big:  # also catches NaN
+                big = abs(rhs[r]) if math.isfinite(rhs[r]) else math.inf
+        if not math.isfinite(big):
+            break
+        if big <= tol:
+            for j in range(1, nn):
+                for d in range(2):
+                    dX[j, d] += rhs[2 * (j - 1) + d]
+            converged = True
+            break
+        # backtracking on |R|^2 (the elastoplastic residual has kinks where Newton could
+        # cycle), each update at most ``cap`` per coordinate
+        s = 1.0 if big <= cap else cap / big
+        n1 = n0
+        for _ls in range(12):
+            for j in range(1, nn):
+                for d in range(2):
+                    trial[j, d] = dX[j, d] + s * rhs[2 * (j - 1) + d]
+            _assemble(par, h, mass, lbar, x, v, trial, kpr, qr, kap0, len0, L0, xt, x1, A, R)
+            n1 = 0.0
+            for r in range(ndof):
+                n1 += R[r] * R[r]
+            if n1 <= (1.0 - 1e-4 * s) * n0 or not math.isfinite(n1):
+                break
+            s *= 0.5
+        for j in range(1, nn):
+            dX[j, 0] = trial[j, 0]
+            dX[j, 1] = trial[j, 1]
+        n0 = n1
+        if not math.isfinite(n0):
+            break
+    vmax = par[P_VMAX]
+    for j in range(1, nn):
+        for d in range(2):
+            vn = (dX[j, d] / h - (1.0 - th) * v[j, d]) / th
+            if not (abs(vn) <= vmax and math.isfinite(dX[j, d])):
+                return NONFINITE, j
+    if not converged:
+        return NO_CONVERGENCE, -1
+    st[0] = eps_state
+    for j in range(1, nn):
+        for d in range(2):
+            v[j, d] = (dX[j, d] / h - (1.0 - th) * v[j, d]) / th
+            x[j, d] = x[j, d] + dX[j, d]
+    # plastic update at the end-of-step curvature
+    eis = par[P_EIS]
+    hard = par[P_H]
+    my = par[P_MY]
+    for i in range(nh):
+        t, _, _, _, _ = hinge_angle(x, i, cx, cy)
+        _, _, kpn, qn = return_map(2.0 * t / lbar[i], kpr[i], qr[i], eis, hard, my)
+        kp[i] = kpn
+        q[i] = qn
+    return OK, -1
+
+
+@njit(cache=True)
+def run_reduced(n_steps, par, mass, lbar, x, v, kp, q, st, stats):
+    """Advance ``n_steps`` steps of ``par[P_DT]`` in place. A step whose Newton solve does
+    not converge (in ``par[P_MAXIT]`` iterations to ``par[P_TOL]`` m) is retried as 2, 4,
+    ... ``2^MAX_SPLIT`` equal sub-steps (``stats[0]`` counts the steps split so). Returns
+    (status, steps done, node or -1): a failed step (non-finite, faster than
+    ``par[P_VMAX]`` m/s, or not converged even split) leaves the arrays at the last good
+    step."""
+    nn = x.shape[0]
+    nh = nn - 1
+    ndof = 2 * (nn - 1)
+    h = par[P_DT]
     dX = np.zeros((nn, 2))
+    trial = np.zeros((nn, 2))
     xt = np.empty((nn, 2))
     x1 = np.empty((nn, 2))
     A = np.empty((ndof, 2 * BW + 1))
     R = np.empty(ndof)
+    rhs = np.empty(ndof)
     kap0 = np.empty(nh)
     len0 = np.empty(nh)
     kpr = np.empty(nh)
     qr = np.empty(nh)
-    relax = par[P_RELAX]
-    decay = math.exp(-relax * h)
-    eps_decay = math.exp(-par[P_EPSRATE] * h)
-    eps_target = par[P_EPS]
+    bx = np.empty((nn, 2))
+    bv = np.empty((nn, 2))
+    bkp = np.empty(nh)
+    bq = np.empty(nh)
     for step in range(n_steps):
-        # shortening lag and vented relaxation (exact exponentials over the step)
-        eps_state = eps_target + (st[0] - eps_target) * eps_decay
-        L0 = par[P_DX] * (1.0 - eps_state)
-        curvatures(x, lbar, cx, cy, kap0)
-        for i in range(nh):
-            if relax > 0.0:
-                kpr[i] = kap0[i] + (kp[i] - kap0[i]) * decay
-                qr[i] = q[i] * decay
-            else:
-                kpr[i] = kp[i]
-                qr[i] = q[i]
-        for e in range(nh):
-            dx = x[e + 1, 0] - x[e, 0]
-            dy = x[e + 1, 1] - x[e, 1]
-            len0[e] = math.sqrt(dx * dx + dy * dy)
-        for j in range(nn):
-            dX[j, 0] = h * v[j, 0] if j > 0 else 0.0
-            dX[j, 1] = h * v[j, 1] if j > 0 else 0.0
-        converged = False
-        for _ in range(maxit):
-            _assemble(par, mass, lbar, x, v, dX, kpr, qr, kap0, len0, L0, xt, x1, A, R)
-            for r in range(ndof):
-                R[r] = -R[r]
-            if not band_solve(A, R):
-                break
-            big = 0.0
-            for j in range(1, nn):
-                for d in range(2):
-                    dd = R[2 * (j - 1) + d]
-                    dX[j, d] += dd
-                    if not abs(dd) <= big:  # also catches NaN
-                        big = abs(dd) if math.isfinite(dd) else math.inf
-            if not math.isfinite(big):
-                break
-            if big <= tol:
-                converged = True
-                break
-        vmax = par[P_VMAX]
-        bad = -1
-        for j in range(1, nn):
-            for d in range(2):
-                vn = (dX[j, d] / h - (1.0 - th) * v[j, d]) / th
-                if not (abs(vn) <= vmax and math.isfinite(dX[j, d])):
-                    bad = j
-        if bad >= 0:
-            return NONFINITE, step, bad
-        if not converged:
-            return NO_CONVERGENCE, step, -1
-        st[0] = eps_state
-        for j in range(1, nn):
-            for d in range(2):
-                v[j, d] = (dX[j, d] / h - (1.0 - th) * v[j, d]) / th
-                x[j, d] = x[j, d] + dX[j, d]
-        # plastic update at the end-of-step curvature
-        eis = par[P_EIS]
-        hard = par[P_H]
-        my = par[P_MY]
-        for i in range(nh):
-            t, _, _, _, _ = hinge_angle(x, i, cx, cy)
-            _, _, kpn, qn = return_map(2.0 * t / lbar[i], kpr[i], qr[i], eis, hard, my)
-            kp[i] = kpn
-            q[i] = qn
+        status, bad = theta_step(h, par, mass, lbar, x, v, kp, q, st, dX, trial, xt, x1, A,
+                                 R, rhs, kap0, len0, kpr, qr)
+        if status == NO_CONVERGENCE:
+            bx[:, :] = x
+            bv[:, :] = v
+            bkp[:] = kp
+            bq[:] = q
+            bst = st[0]
+            for level in range(1, MAX_SPLIT + 1):
+                nsub = 1 << level
+                for _ in range(nsub):
+                    status, bad = theta_step(h / nsub, par, mass, lbar, x, v, kp, q, st, dX,
+                                             trial, xt, x1, A, R, rhs, kap0, len0, kpr, qr)
+                    if status != OK:
+                        break
+                if status == OK:
+                    stats[0] += 1
+                    break
+                x[:, :] = bx
+                v[:, :] = bv
+                kp[:] = bkp
+                q[:] = bq
+                st[0] = bst
+        if status != OK:
+            return status, step, bad
     return OK, n_steps, -1
 
 
@@ -406,7 +485,9 @@ def reduced_energy(par, mass, lbar, x, v, kp, q, st, out):
     ty = x[nn - 1, 1]
     load = -(par[P_FX] * tx + par[P_FY] * ty)
     if par[P_T] != 0.0:
-        load += par[P_T] * math.sqrt((par[P_AX] - tx) ** 2 + (par[P_AY] - ty) ** 2)
+        r = math.sqrt((par[P_AX] - tx) ** 2 + (par[P_AY] - ty) ** 2)
+        rreg = TENDON_REG * par[P_DX]
+        load += par[P_T] * (r if r > rreg else 0.5 * (r * r / rreg + rreg))
     out[0] = kin
     out[1] = ax
     out[2] = bend

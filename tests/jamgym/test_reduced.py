@@ -350,3 +350,68 @@ def test_from_segment_refuses_what_it_cannot_model():
         ReducedConfig.from_segment(SegmentConfig(dim=3, sleeve=False))
     with pytest.raises(TypeError, match="SegmentConfig"):
         ReducedConfig.from_segment(ReducedConfig())
+
+
+def test_damping_ratio_of_the_first_mode():
+    """Rayleigh damping of the bare cantilever: mass-proportional rate alpha and Kelvin-Voigt
+    retardation tau give the first mode the damping ratio alpha / (2 w) + tau w / 2
+    (implicit midpoint: no numerical damping); measured from the logarithmic decrement
+    (0.04062 against 0.04061)."""
+    alpha, tau = 0.4, 4e-3
+    cfg = bare(dt=1e-3, integrator="midpoint", damping_rate=alpha, bending_retardation=tau)
+    seg = ReducedSegment(cfg)
+    stat = ReducedSegment(bare(dt=1.0))
+    stat.set_tip_force(1e-4 * stat.normal)
+    stat.step(40)
+    seg.set_state({**seg.get_state(), "x": stat.core_positions()})
+    n = 5000
+    tip = np.empty(n)
+    for k in range(n):
+        seg.step(1)
+        tip[k] = seg.tip_deflection()
+    inner = tip[1:-1]
+    peaks = np.flatnonzero((inner > tip[:-2]) & (inner >= tip[2:]) & (inner > 0)) + 1
+    peaks = peaks[1:]  # the first swing still carries the higher modes
+    period = np.diff(peaks).mean() * cfg.dt
+    w = 2 * math.pi / period
+    dec = np.log(tip[peaks[:-1]] / tip[peaks[1:]]).mean()
+    zeta = dec / math.sqrt(4 * math.pi**2 + dec**2)
+    expected = alpha / (2 * w) + tau * w / 2
+    assert zeta == pytest.approx(expected, rel=0.03), (zeta, expected)
+
+
+def test_hanging_chain_stretches_under_its_weight():
+    """Axial springs EA / dx: each edge stretches by the weight below it over k."""
+    cfg = bare(dt=1.0, gravity=(0.0, -9.81))
+    seg = ReducedSegment(cfg)
+    seg.set_payload(0.01)
+    seg.step(30)
+    m = np.full(cfg.n_nodes, cfg.mass / (cfg.n_nodes - 1))
+    m[0] *= 0.5
+    m[-1] *= 0.5
+    m[-1] += 0.01
+    below = np.cumsum(m[::-1])[::-1][1:]  # mass below each edge
+    stretch = (9.81 * below / (cfg.core_EA / cfg.dx)).sum()
+    assert -seg.tip_position()[1] - cfg.length == pytest.approx(stretch, rel=1e-6)
+    assert abs(seg.tip_deflection()) < 1e-15
+
+
+@pytest.mark.parametrize("dt, seed", [(1e-2, 1), (1e-2, 2), (2e-2, 3)])
+def test_random_piecewise_constant_loads_run_at_control_rate(dt, seed):
+    """Seeded random vacuum (half the time vented), tendon tension up to 1.5 N (the env's
+    maximum; vented, the placeholder sleeve lets it curl the segment up to its anchor),
+    payload and lateral tip load, each held 0.1-0.4 s, for about 30 s: no error, finite and
+    within reach (measured over 8 seeds x 35 s: no failure at dt = 1e-3, 1e-2, 2e-2 and
+    5e-2 s, one step in 1,800 split into sub-steps at 2e-2 s)."""
+    rng = np.random.default_rng(seed)
+    cfg = ReducedConfig(dt=dt)
+    seg = ReducedSegment(cfg)
+    for _ in range(120):
+        seg.set_vacuum(float(rng.random() < 0.5) * rng.random() ** 0.3)
+        seg.set_tendon_tension(1.5 * rng.random())
+        seg.set_payload(0.05 * rng.random())
+        seg.set_tip_force((0.15 * (rng.random() - 0.5), 0.0))
+        seg.run(0.02 * rng.integers(5, 20))
+        x = seg.core_positions()
+        assert np.isfinite(x).all()
+        assert np.linalg.norm(x, axis=1).max() < 1.1 * cfg.length
