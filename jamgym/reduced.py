@@ -16,10 +16,13 @@ contacts:
 - shape locking: ``kappa_p`` persists as long as the vacuum holds, so a jammed segment
   bent beyond yield keeps a residual shape when the load goes; the core is elastic and
   pulls back, so the residual curvature is ``EI_s kappa_p / (EI_c + EI_s)``;
-- venting: a vented granular sleeve flows, so its memory fades: ``kappa_p`` relaxes toward
-  the current curvature and ``q`` toward 0 at the rate ``vent_relax_rate * (1 - g(v))``
-  (1/s; a Maxwell fluid: a vented sleeve carries no static moment, and jamming a bent
-  segment locks the shape it has instead of straightening it);
+- venting: a vented granular sleeve flows. Below full vacuum the hardening memory ``q``
+  fades at the rate ``vent_relax_rate * (1 - g_EI(v))`` (1/s), so the sleeve can hold
+  at most ``M_y(v)`` for long: with the placeholder ``M_y(0) = 0`` a vented sleeve carries
+  no static moment (the elastic core straightens the segment, and ``kappa_p`` follows the
+  curvature), at intermediate vacuum it holds elastically up to ``M_y(v)``, and jamming a
+  bent vented segment locks the shape it has (``sigma = 0`` there) instead of
+  straightening it;
 - time stepping: implicit Euler (default) or implicit midpoint on all forces, Newton's
   method (consistent tangent, banded solve of the ``2 (n_nodes - 1)`` free coordinates,
   step limiter and line search; a step that still fails is retried as 2..16 sub-steps);
@@ -80,8 +83,9 @@ class ReducedConfig:
         yield_exponent: exponent of ``g_y``.
         hardening_ratio: post-yield slope of the sleeve moment over its elastic slope,
             in [0, 1) (kinematic hardening modulus ``H = r EI_s / (1 - r)``; *placeholder*).
-        vent_relax_rate: rate at which a vented sleeve forgets its plastic state, 1/s,
-            scaled by ``1 - g_EI(v)`` (0 at full vacuum; 0 disables; *placeholder*).
+        vent_relax_rate: rate at which the sleeve's hardening memory (the back-curvature
+            ``q``) fades, 1/s, scaled by ``1 - g_EI(v)`` (0 at full vacuum; 0 disables;
+            *placeholder*): a vented sleeve then holds at most ``M_y(v)`` for long.
 
     Vacuum-induced axial shortening (the jammed sleeve squeezes the core)
         shortening_jammed: axial strain at v = 1 (compression positive), scaled by

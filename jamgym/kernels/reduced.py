@@ -8,8 +8,8 @@ A chain of ``N`` nodes (node 0 fixed, the base tangent clamped as in the DEM cor
   ``M = EI_c kappa + sigma + tau_b (EI_c + EI_s) dkappa/dt``, the sleeve moment
   ``sigma = EI_s (kappa - kp)`` bounded by linear kinematic hardening
   ``|sigma - H q| <= M_y`` (return mapping; ``kp`` plastic curvature, ``q`` hardening
-  back-curvature), and, while vented, the relaxation ``kp -> kappa``, ``q -> 0`` at a rate
-  (1/s),
+  back-curvature), and, below full vacuum, the fading of the hardening memory ``q -> 0``
+  at a rate (1/s; the return mapping then lets the sleeve flow down to ``M_y``),
 - mass-proportional damping, gravity, a tip force and a tendon pulling the tip toward a
   fixed anchor with its tension (within ``TENDON_REG`` node spacings of the anchor, where
   the direction becomes singular, a linear spring of the same force at that distance).
@@ -21,6 +21,12 @@ to ``MAX_UPDATE`` node spacings, with a backtracking line search on the residual
 is not bound by the stiffness. Per step, with ``dX = x1 - x0``::
 
     m (dX - h v0) / h^2 - theta F(x0 + theta dX, dX / h) = 0,   v1 = (dX/h - (1-theta) v0)/theta
+
+Inside the solve the return mapping acts at the curvature of ``x0 + theta dX`` from the
+plastic state of the step's start (backward Euler for theta = 1); the plastic state is then
+updated at the end-of-step curvature. Dashpots use ``(kappa(x1) - kappa(x0)) / h`` and
+``(l(x1) - l(x0)) / h``. A step whose Newton solve fails is retried as up to
+``2^MAX_SPLIT`` sub-steps.
 
 Arrays: ``x``, ``v`` (N, 2) m, m/s; ``kp``, ``q`` (N-1,) 1/m; ``st`` (1,): the axial
 shortening strain; ``mass`` (N,) kg (the payload included); ``lbar`` (N-1,) m;
@@ -314,17 +320,13 @@ def theta_step(h, par, mass, lbar, x, v, kp, q, st, dX, trial, xt, x1, A, R, rhs
     relax = par[P_RELAX]
     decay = math.exp(-relax * h)
     eps_target = par[P_EPS]
-    # shortening lag and vented relaxation (exact exponentials over the step)
+    # shortening lag and fading hardening memory (exact exponentials over the step)
     eps_state = eps_target + (st[0] - eps_target) * math.exp(-par[P_EPSRATE] * h)
     L0 = par[P_DX] * (1.0 - eps_state)
     curvatures(x, lbar, cx, cy, kap0)
     for i in range(nh):
-        if relax > 0.0:
-            kpr[i] = kap0[i] + (kp[i] - kap0[i]) * decay
-            qr[i] = q[i] * decay
-        else:
-            kpr[i] = kp[i]
-            qr[i] = q[i]
+        kpr[i] = kp[i]
+        qr[i] = q[i] * decay if relax > 0.0 else q[i]
     for e in range(nh):
         dx = x[e + 1, 0] - x[e, 0]
         dy = x[e + 1, 1] - x[e, 1]
