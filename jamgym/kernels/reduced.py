@@ -377,14 +377,14 @@ def theta_step(h, par, mass, lbar, x, v, kp, q, st, dX, trial, xt, x1, A, R, rhs
         n0 = n1
         if not math.isfinite(n0):
             break
+    if not converged:
+        return NO_CONVERGENCE, -1
     vmax = par[P_VMAX]
     for j in range(1, nn):
         for d in range(2):
             vn = (dX[j, d] / h - (1.0 - th) * v[j, d]) / th
             if not (abs(vn) <= vmax and math.isfinite(dX[j, d])):
                 return NONFINITE, j
-    if not converged:
-        return NO_CONVERGENCE, -1
     st[0] = eps_state
     for j in range(1, nn):
         for d in range(2):
