@@ -31,13 +31,18 @@ contacts:
   about ``omega dt / 2 = 0.13``; dynamics to be compared with the DEM want ``dt = 1e-3``
   or ``integrator="midpoint"``.
 
+:func:`step_reduced` advances many segments in one compiled call, in parallel over
+segments (bit for bit their serial trajectories), for the vector envs.
+
 Not yet: calibration from the DEM (every default marked *placeholder* below is a guess of
-the right order, to be fitted), the 3D model, env integration.
+the right order, to be fitted), the 3D model, env integration, a check that refuses
+configurations outside the calibrated range.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import TYPE_CHECKING
 
@@ -50,7 +55,7 @@ from .world import SimulationError
 if TYPE_CHECKING:
     from .segment import SegmentConfig
 
-__all__ = ["ReducedConfig", "ReducedSegment"]
+__all__ = ["ReducedConfig", "ReducedSegment", "step_reduced"]
 
 
 @dataclass(frozen=True)
@@ -399,16 +404,23 @@ class ReducedSegment:
         status, done, node = _rk.run_reduced(n, self._par, self._mass, self._lbar, self._x,
                                              self._v, self._kp, self._q, self._st,
                                              self._stats)
+        err = self._advanced(status, done, node)
+        if err is not None:
+            raise err
+
+    def _advanced(self, status: int, done: int, node: int) -> SimulationError | None:
+        """Count ``done`` steps; the error of a failed step (kernel ``status``), or None."""
         self._steps += int(done)
-        if status != _rk.OK:
-            what = (f"node {node} became non-finite or faster than {self.MAX_SPEED:g} m/s"
-                    if status == _rk.NONFINITE else
-                    f"Newton's method did not converge in {self.config.max_newton} "
-                    f"iterations, even in {2 ** _rk.MAX_SPLIT} sub-steps")
-            raise SimulationError(
-                f"reduced segment diverged: {what} at step {self._steps + 1} (t = "
-                f"{self.time:.6g} s); reduce dt (now {self.config.dt:g} s) or check the loads",
-                step=self._steps, particle=int(node))
+        if status == _rk.OK:
+            return None
+        what = (f"node {node} became non-finite or faster than {self.MAX_SPEED:g} m/s"
+                if status == _rk.NONFINITE else
+                f"Newton's method did not converge in {self.config.max_newton} "
+                f"iterations, even in {2 ** _rk.MAX_SPLIT} sub-steps")
+        return SimulationError(
+            f"reduced segment diverged: {what} at step {self._steps + 1} (t = "
+            f"{self.time:.6g} s); reduce dt (now {self.config.dt:g} s) or check the loads",
+            step=self._steps, particle=int(node))
 
     def run(self, duration: float) -> None:
         """Advance ``duration`` simulated seconds (rounded to whole steps)."""
@@ -566,3 +578,33 @@ class ReducedSegment:
         self._payload = float(state["payload"])
         self._tension = float(state["tendon"])
         self._apply()
+
+
+def step_reduced(segments: Sequence[ReducedSegment], n: int) -> list[SimulationError | None]:
+    """Advance several reduced segments ``n`` steps each in one compiled call, in parallel
+    over segments; each follows exactly the trajectory of ``segment.step(n)`` (bit for bit).
+
+    Returns one entry per segment: None, or the :class:`jamgym.SimulationError` that stopped
+    it (at its last good step; the others go on)."""
+    from numba.typed import List
+
+    segs = list(segments)
+    for k, sg in enumerate(segs):
+        if not isinstance(sg, ReducedSegment):
+            raise TypeError(f"segments[{k}] must be a ReducedSegment, got {type(sg).__name__}")
+    if len({id(sg) for sg in segs}) != len(segs):
+        raise ValueError("segments must be distinct ReducedSegment objects (one appears twice)")
+    n = check_int("n", n, 0, None)
+    if not segs or n == 0:
+        return [None] * len(segs)
+    cols = ("_par", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st", "_stats")
+    lists = []
+    for c in cols:
+        lst = List()
+        for sg in segs:
+            lst.append(getattr(sg, c))
+        lists.append(lst)
+    out = np.zeros((len(segs), 3), dtype=np.int64)
+    _rk.run_reduced_batch(n, *lists, out)
+    return [sg._advanced(int(o[0]), int(o[1]), int(o[2])) for sg, o in zip(segs, out,
+                                                                          strict=True)]

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 (P_DT, P_THETA, P_EIC, P_EIS, P_H, P_MY, P_KAX, P_DX, P_TAUB, P_TAUA, P_ALPHA, P_GX, P_GY,
  P_FX, P_FY, P_T, P_AX, P_AY, P_CX, P_CY, P_RELAX, P_EPS, P_EPSRATE, P_TOL, P_VMAX,
@@ -496,3 +496,17 @@ def reduced_energy(par, mass, lbar, x, v, kp, q, st, out):
     out[3] = hardn
     out[4] = grav
     out[5] = load
+
+
+@njit(cache=True, parallel=True)
+def run_reduced_batch(n_steps, par, mass, lbar, x, v, kp, q, st, stats, out):
+    """:func:`run_reduced` on every segment ``e`` of the typed lists, in parallel over
+    segments (each on one thread: the same bits as alone); ``out[e]`` receives (status,
+    steps done, node or -1)."""
+    for e0 in prange(len(x)):
+        e = np.int64(e0)
+        status, done, bad = run_reduced(n_steps, par[e], mass[e], lbar[e], x[e], v[e], kp[e],
+                                        q[e], st[e], stats[e])
+        out[e, 0] = status
+        out[e, 1] = done
+        out[e, 2] = bad

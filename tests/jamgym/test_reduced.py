@@ -457,3 +457,38 @@ def test_jamming_a_bent_vented_segment_locks_its_shape():
     locked = _chain_tip(cfg, F * (cfg.length - s) / eic * eis / (eic + eis))
     assert seg.tip_deflection() == pytest.approx(locked, rel=0.01)
     assert seg.tip_deflection() > 0.95 * bent
+
+
+def test_step_reduced_batches_bit_for_bit():
+    """step_reduced: several segments (also of different sizes) in one parallel call follow
+    their serial trajectories to the last bit; a diverging one stops with its error, the
+    others go on."""
+    from jamgym import step_reduced
+
+    def make(k):
+        seg = ReducedSegment(ReducedConfig(dt=5e-3, n_nodes=21 if k < 2 else 11))
+        seg.set_vacuum(0.3 * k)
+        seg.set_tendon_tension(0.2 * k)
+        seg.set_tip_force((0.01 * k, 0.0) if k < 3 else (1e4, 0.0))
+        return seg
+
+    serial = [make(k) for k in range(4)]
+    batch = [make(k) for k in range(4)]
+    errs_serial = []
+    for seg in serial:
+        try:
+            seg.step(200)
+            errs_serial.append(None)
+        except SimulationError as err:
+            errs_serial.append(err)
+    errs = step_reduced(batch, 200)
+    assert [e is None for e in errs] == [e is None for e in errs_serial] \
+        == [True, True, True, False]
+    assert str(errs[3]) == str(errs_serial[3])
+    for a, b in zip(serial, batch, strict=True):
+        np.testing.assert_array_equal(a.core_positions(), b.core_positions())
+        np.testing.assert_array_equal(a.core_velocities(), b.core_velocities())
+        np.testing.assert_array_equal(a.plastic_curvature(), b.plastic_curvature())
+        assert a.time == b.time
+    with pytest.raises(ValueError, match="distinct"):
+        step_reduced([batch[0], batch[0]], 1)
