@@ -243,7 +243,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     actions, vacuum, errors) for :func:`plot_episode`.
 
     Returns a dict: ``agent``, ``episodes``, ``seeds``, ``env_id``, ``env_kwargs``,
-    ``mean_return``,
+    ``physics`` (``"dem"`` or ``"reduced"``: the env's ``model``), ``mean_return``,
     ``std_return`` (sample standard deviation), ``stderr_return``, ``returns``, for each
     metric of the module docstring ``mean_<metric>`` and ``std_<metric>``,
     ``unstable_count``, and ``per_episode`` (one dict per episode).
@@ -286,7 +286,8 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     mean, std, stderr = _summary(returns)
     result: dict[str, Any] = {
         "agent": label, "episodes": episodes, "seeds": [seed + i for i in range(episodes)],
-        "env_id": env_id, "env_kwargs": _to_jsonable(kwargs), "num_envs": num_envs,
+        "env_id": env_id, "env_kwargs": _to_jsonable(kwargs),
+        "physics": str(kwargs.get("model") or "dem"), "num_envs": num_envs,
         "mean_return": mean, "std_return": std, "stderr_return": stderr, "returns": returns,
     }
     if isinstance(agent, str) and agent != "ppo":
@@ -594,7 +595,14 @@ def _prepare(args: argparse.Namespace) -> dict[str, Any]:
     check_int("--num-envs", args.num_envs, 1, None)
     check_int("--seed", args.seed, 0, None)
     # the training command's parsers (no torch)
-    from agents.train import ENV_ID, parse_env_kwargs, run_config
+    from agents.train import (
+        ENV_ID,
+        REDUCED_ENV_IDS,
+        parse_env_kwargs,
+        physics_of,
+        run_config,
+        with_physics,
+    )
 
     cfg = run_config(args.model) if args.model is not None else None
     env_id = args.env
@@ -604,6 +612,13 @@ def _prepare(args: argparse.Namespace) -> dict[str, Any]:
         env_kwargs = parse_env_kwargs(args.env_kwargs, env_id)
     except (TypeError, ValueError) as err:
         raise UsageError(f"--env-kwargs: {err}") from None
+    physics = args.physics
+    if physics is None and "model" not in env_kwargs and cfg and env_id in REDUCED_ENV_IDS:
+        physics = physics_of(cfg.get("env_kwargs"))  # the --model run's own physics
+    try:
+        env_kwargs = with_physics(env_kwargs, physics, env_id)
+    except ValueError as err:
+        raise UsageError(f"--physics: {err}") from None
     if "ppo" in agents:  # before building any env (a 3D one takes a minute)
         _check_model_fits(args, env_id, env_kwargs, cfg)
     try:
@@ -655,7 +670,8 @@ def _run(args: argparse.Namespace) -> int:
                               progress=not args.no_progress, model=args.model, params=params,
                               record=args.plot, env_id=env_id,
                               deterministic=args.deterministic, expected=args.expected)
-    print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
+    print(f"{env_id} ({physics_label(env_kwargs)} physics): {args.episodes} episodes per "
+          f"agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
     print(format_table(results))
     if len(results) > 1:
@@ -674,6 +690,11 @@ def _run(args: argparse.Namespace) -> int:
                              expected=args.expected)
             print(f"wrote {p}")
     return 0
+
+
+def physics_label(env_kwargs: dict[str, Any]) -> str:
+    """``"DEM"`` or ``"reduced-order"``: what the env arguments simulate."""
+    return "reduced-order" if env_kwargs.get("model") == "reduced" else "DEM"
 
 
 def _check_model_fits(args: argparse.Namespace, env_id: str, env_kwargs: dict[str, Any],
@@ -711,6 +732,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "ppo when --model is given)")
     p.add_argument("--model", default=None,
                    help="PPO run directory or model .zip (for --agent ppo)")
+    p.add_argument("--physics", choices=["dem", "reduced"], default=None,
+                   help="the segment model: dem (the DEM) or reduced (the fast reduced-order "
+                        "segment, planar envs only; uncalibrated); default: the --model "
+                        "run's, else dem")
     p.add_argument("--episodes", type=int, default=10, help="episodes per agent")
     p.add_argument("--seed", type=int, default=0, help="reset seed of episode 0 (i: seed+i)")
     p.add_argument("--num-envs", type=int, default=1, help="episodes run in parallel")

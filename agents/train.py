@@ -68,7 +68,8 @@ import numpy as np
 __all__ = ["train", "load_policy", "resolve_hyperparams", "PolicyPredictor", "TrainConfigError",
            "TrainInterrupted",
            "run_config", "env_kwargs_of", "plot_learning_curve", "ENV_ID", "EVAL_SEED_BASE",
-           "HYPERPARAMS_FILE", "add_parser", "parse_env_kwargs", "ENV_IDS"]
+           "HYPERPARAMS_FILE", "add_parser", "parse_env_kwargs", "ENV_IDS", "PHYSICS",
+           "with_physics", "physics_of"]
 
 #: the default env id
 ENV_ID = "JamSegment-v0"
@@ -77,6 +78,11 @@ ENV_ID = "JamSegment-v0"
 ENV_IDS = ("JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0")
 #: evaluation episode ``i`` is reset with seed ``EVAL_SEED_BASE + i``
 EVAL_SEED_BASE = 10_000
+#: the physics of ``--physics`` (the planar env's ``model`` argument; a copy of
+#: ``envs.jam_segment.MODELS``, without importing the envs)
+PHYSICS = ("dem", "reduced")
+#: the env ids that take ``model="reduced"``
+REDUCED_ENV_IDS = ("JamSegment-v0", "JamSegment-v1")
 #: the second key of the per-episode noise streams of a stochastic ``jamgym evaluate``
 #: (:meth:`PolicyPredictor.seed_episodes`), apart from the env's own seeding
 NOISE_STREAM = 0x5EED
@@ -567,6 +573,34 @@ def plot_learning_curve(run_dir: str | os.PathLike, out: str | os.PathLike | Non
     return path
 
 
+def with_physics(env_kwargs: Mapping[str, Any], physics: str | None,
+                 env_id: str = ENV_ID) -> dict[str, Any]:
+    """``env_kwargs`` with the env's ``model`` argument set to ``physics`` (``"dem"`` or
+    ``"reduced"``; None: unchanged). Refuses ``"reduced"`` for an env without it (the 3D
+    env) and a ``model`` in ``env_kwargs`` that says otherwise."""
+    out = dict(env_kwargs)
+    if physics is None:
+        return out
+    from jamgym._checks import check_choice
+
+    check_choice("physics", physics, PHYSICS)
+    if physics != "dem" and env_id not in REDUCED_ENV_IDS:
+        raise ValueError(f"physics={physics!r}: the reduced-order model is planar only, for "
+                         f"{' and '.join(REDUCED_ENV_IDS)} (not {env_id})")
+    given = out.get("model")
+    if given is not None and given != physics:
+        raise ValueError(f"physics={physics!r} contradicts env_kwargs model={given!r}: give "
+                         "one of them")
+    if env_id in REDUCED_ENV_IDS:
+        out["model"] = physics
+    return out
+
+
+def physics_of(env_kwargs: Mapping[str, Any] | None) -> str:
+    """The physics (``"dem"`` or ``"reduced"``) that env arguments select."""
+    return str((env_kwargs or {}).get("model") or "dem")
+
+
 # ====================================================================== the plan
 @dataclasses.dataclass
 class _Plan:
@@ -594,7 +628,8 @@ def _versions() -> dict[str, str]:
 
 
 def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_freq,
-              eval_episodes, checkpoint_freq, env_id=ENV_ID, residual=None) -> _Plan:
+              eval_episodes, checkpoint_freq, env_id=ENV_ID, residual=None,
+              physics=None) -> _Plan:
     from jamgym._checks import check_int
 
     env_id = _check_env_id(env_id)
@@ -612,7 +647,7 @@ def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_fr
         raise ValueError(f"{err}: the training seeds seed + i (i < n_envs={hp['n_envs']}) "
                          f"stay below the held-out evaluation seeds {EVAL_SEED_BASE} + i") \
             from None
-    kw = _normalise_env_kwargs(env_kwargs, env_id)
+    kw = with_physics(_normalise_env_kwargs(env_kwargs, env_id), physics, env_id)
     _make_env_kwargs(kw)  # checks the config fields early
     if out_dir is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -964,7 +999,8 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
             run.mkdir(parents=True, exist_ok=True)
             import yaml
 
-            config = {"algo": "ppo", "env_id": plan.env_id, "timesteps": plan.timesteps,
+            config = {"algo": "ppo", "env_id": plan.env_id,
+                      "physics": physics_of(plan.env_kwargs), "timesteps": plan.timesteps,
                       "seed": plan.seed, "n_envs": hp["n_envs"], "env_kwargs": plan.env_kwargs,
                       "hyperparams": hp,
                       "training_seeds": [plan.seed + i for i in range(hp["n_envs"])],
@@ -1069,7 +1105,8 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
           eval_freq: int | None = None, eval_episodes: int | None = None,
           checkpoint_freq: int | None = None, *, progress: bool = False, verbose: int = 0,
           callback: Any = None, command: str | None = None,
-          env_id: str | None = None, residual: str | None = None) -> Path:
+          env_id: str | None = None, residual: str | None = None,
+          physics: str | None = None) -> Path:
     """Train PPO on ``env_id`` (``"JamSegment-v0"``, the default, or ``"JamSegment3D-v0"``;
     its section of ``agents/ppo.yaml``); returns the run directory.
 
@@ -1083,19 +1120,22 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
     ``callback``: extra SB3 callback(s); ``command``: the line written to ``command.txt``.
     ``residual``: a controller name to train a residual policy on (:mod:`agents.residual`),
     or ``"none"`` for a plain policy, overriding the hyperparameter ``residual``.
+    ``physics``: ``"dem"`` (default) or ``"reduced"`` (the planar envs' ``model``: the
+    reduced-order segment), recorded in the run's ``env_kwargs`` (so a resumed run keeps it)
+    and as ``physics`` in its ``config.yaml``.
     Raises :class:`TrainConfigError` (a ``ValueError``) on bad input.
     """
     given = {"n_envs": n_envs, "seed": seed, "out_dir": out_dir, "env_kwargs": env_kwargs,
              "hyperparams": hyperparams, "eval_freq": eval_freq,
              "eval_episodes": eval_episodes, "checkpoint_freq": checkpoint_freq,
-             "env_id": env_id, "residual": residual}
+             "env_id": env_id, "residual": residual, "physics": physics}
     try:
         if resume is not None:
             plan = _plan_resume(resume, timesteps, given)
         else:
             plan = _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams,
                              eval_freq, eval_episodes, checkpoint_freq,
-                             ENV_ID if env_id is None else env_id, residual)
+                             ENV_ID if env_id is None else env_id, residual, physics)
     except TrainConfigError:
         raise
     except (TypeError, ValueError, FileNotFoundError) as err:
@@ -1353,7 +1393,7 @@ _CLI_OPTIONS = (("--env", "env"), ("--timesteps", "timesteps"), ("--n-envs", "n_
                 ("--resume", "resume"), ("--out", "out"), ("--env-kwargs", "env_kwargs"),
                 ("--eval-freq", "eval_freq"), ("--eval-episodes", "eval_episodes"),
                 ("--checkpoint-freq", "checkpoint_freq"), ("--hyperparams", "hyperparams"),
-                ("--residual", "residual"))
+                ("--residual", "residual"), ("--physics", "physics"))
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -1376,7 +1416,8 @@ def _cmd_ppo(args: argparse.Namespace) -> int:
                     hyperparams=args.hyperparams, eval_freq=args.eval_freq,
                     eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
                     progress=not args.no_progress, verbose=0 if args.quiet else 1 + args.verbose,
-                    command=command, env_id=args.env, residual=args.residual)
+                    command=command, env_id=args.env, residual=args.residual,
+                    physics=args.physics)
     except TrainConfigError as err:
         print(f"jamgym train ppo: error: {err}", file=sys.stderr)
         return 2
@@ -1428,6 +1469,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="train a residual policy on this controller (pid, bang-bang, ...), "
                         "or 'none' for a plain policy (default: the YAML's residual; "
                         "JamSegment-v0: pid)")
+    q.add_argument("--physics", choices=list(PHYSICS), default=None,
+                   help="the segment model: dem (the DEM, default) or reduced (the fast "
+                        "reduced-order segment, planar envs only; uncalibrated); recorded "
+                        "in the run (with --resume: the run's)")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.add_argument("--quiet", action="store_true", help="print only the run directory")
     q.add_argument("-v", "--verbose", action="count", default=0,

@@ -6,19 +6,29 @@ See :class:`JamSegmentEnv` for the specification (spaces, reward, episode, argum
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import fields
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from jamgym import Segment, SegmentConfig, SimulationError
+from jamgym import ReducedConfig, ReducedSegment, Segment, SegmentConfig, SimulationError
 from jamgym._checks import check_choice, check_int, check_real
 from jamgym.detmath import matmul
 
 from . import shipped
 
-__all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH", "V1_KWARGS"]
+__all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH", "V1_KWARGS", "MODELS"]
+
+#: the physics an env can run (its ``model`` argument): the DEM :class:`jamgym.Segment`, or
+#: the reduced-order :class:`jamgym.ReducedSegment` (planar only, uncalibrated placeholders)
+MODELS = ("dem", "reduced")
+
+#: ``ReducedConfig`` fields that ``reduced_params`` may not change: they fix the
+#: observation's size and frame, which are the DEM config's
+_REDUCED_FIXED = ("length", "n_nodes", "axis")
 
 DEFAULT_EPISODE_LENGTH = 100
 """Control steps per episode (the env truncates itself; the ids register no time limit)."""
@@ -226,6 +236,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``observe_payload``    | False            | append the hung payload to the observation  |
     | ``lateral_load_range`` | (0, 0)           | N, magnitude of the lateral tip load        |
     | ``conditioning_cycles``| 0                | vacuum cycles of the start state (0-10)     |
+    | ``model``              | "dem"            | ``"dem"`` or ``"reduced"`` (see below)      |
+    | ``reduced_params``     | None             | ReducedConfig fields to change (reduced)    |
     | ``render_mode``        | None             | ``None`` or ``"rgb_array"``                 |
 
     Defaults: the tendon maximum, 1.5 N, stays below the tension that folds the hanging
@@ -239,6 +251,29 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     unjam on the order of a few tenths of a second, which for a bag of a few tens of
     millilitres we read as a first-order time constant of about 0.1-0.3 s; 0.15 s is taken
     in that range.
+
+    ## Physics: ``model="dem"`` or ``"reduced"``
+
+    ``model="dem"`` (default) simulates the bonded-particle DEM :class:`jamgym.Segment`.
+    ``model="reduced"`` simulates the planar reduced-order :class:`jamgym.ReducedSegment`
+    built by ``ReducedConfig.from_segment(config)`` (same length, node count, core EI and
+    EA, axis, gravity and tendon anchor; the moving mass from
+    :func:`jamgym.reduced.estimate_segment_mass`, so no DEM segment is built), with
+    ``reduced_params`` (a mapping of other :class:`jamgym.ReducedConfig` fields, e.g.
+    ``{"dt": 2e-3}``; not ``length``, ``n_nodes``, ``axis``) changed. It steps at its own
+    ``dt`` (default 1e-3 s: 20 steps per control step) and runs about 100x faster.
+    Everything else is the same: spaces, reward, episode length, the vacuum lag, the
+    tendon, payload and lateral load, the random draws of ``reset`` for a seed, divergence
+    handling, pickling, and the targets, which are the DEM's (the shipped ones; otherwise
+    simulated by a DEM env of the same arguments), so a policy moves between the two models
+    unchanged. The start state is the reduced segment's own, made by the same protocol
+    (``settle_time`` of damped settling, ``conditioning_cycles`` vacuum cycles, velocities
+    zeroed). ``render`` draws its centreline and a sleeve band of ``config.outer_radius``.
+
+    The reduced model's sleeve law (stiffness, yield moment, hardening, shortening and
+    damping against the vacuum) holds **uncalibrated placeholders** of the right order:
+    its behaviour is not fitted to, and does not agree with, the DEM (calibration is a
+    later step of issue 21). Use it for fast experiments, and evaluate on the DEM.
 
     ## Version History
 
@@ -275,6 +310,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         observe_payload: bool = False,
         lateral_load_range: tuple[float, float] = (0.0, 0.0),
         conditioning_cycles: int = 0,
+        model: str = "dem",
+        reduced_params: Mapping[str, Any] | None = None,
         render_mode: str | None = None,
     ) -> None:
         cfg = SegmentConfig(dim=self._DIM) if config is None else config
@@ -324,6 +361,13 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"render_mode={render_mode!r} is not one of None, "
                              + ", ".join(map(repr, self.metadata["render_modes"])))
         self.render_mode = render_mode
+        self.model = check_choice("model", model, MODELS)
+        if reduced_params is not None and not isinstance(reduced_params, Mapping):
+            raise TypeError("reduced_params must be a mapping of ReducedConfig fields, got "
+                            f"{reduced_params!r}")
+        if reduced_params and self.model != "reduced":
+            raise ValueError(f"reduced_params={dict(reduced_params)!r} is only for "
+                             f"model='reduced' (model={self.model!r})")
         self._kwargs = dict(
             config=cfg, control_period=control_period, episode_length=episode_length,
             payload_range=payload_range, payload_time_range=payload_time_range,
@@ -333,10 +377,16 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             vacuum_time_constant=vacuum_time_constant, target_actuations=target_actuations,
             settle_time=settle_time, segment_seed=segment_seed,
             observe_payload=observe_payload, lateral_load_range=lateral_load_range,
-            conditioning_cycles=conditioning_cycles, render_mode=render_mode)
+            conditioning_cycles=conditioning_cycles, model=model,
+            reduced_params=reduced_params, render_mode=render_mode)
 
         # the segment, built once; its settled state is the start of every episode
-        self.segment = seg = Segment(cfg, seed=self.segment_seed)
+        self.reduced_config: ReducedConfig | None = None
+        if self.model == "dem":
+            self.segment = seg = Segment(cfg, seed=self.segment_seed)
+        else:
+            self.reduced_config = self._reduced_config(cfg, reduced_params)
+            self.segment = seg = ReducedSegment(self.reduced_config, seed=self.segment_seed)
         if self.control_period < seg.dt:
             raise ValueError(f"control_period={control_period!r} is outside the valid range "
                              f"[{seg.dt:.4g}, inf) (at least one segment time step, "
@@ -348,8 +398,12 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         self._chunk_steps = np.diff(np.linspace(0, self._n_sub, self._n_chunks + 1)
                                     .round().astype(np.int64))
         self._chunk_steps = self._chunk_steps[self._chunk_steps > 0]
+        # the DEM segment's key (its start and, with the actuation, its targets: the targets
+        # of a reduced env are the DEM's); the start of a reduced env has its own key
         self._segment_key = (cfg, self.segment_seed, self.settle_time,
                              self.conditioning_cycles)
+        self._start_key = self._segment_key if self.model == "dem" else \
+            ("reduced", self.reduced_config, self.settle_time, self.conditioning_cycles)
         self._side_force = np.zeros(cfg.dim)  # lateral tip load of this episode, N (world)
         self._lateral_load = 0.0
         self._lateral_angle = 0.0
@@ -477,7 +531,10 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         ``conditioning_cycles`` vacuum cycles (each: full vacuum for
         ``CONDITIONING_JAM_TIME``, then vented for ``settle_time``), cached; the registered
         envs' states ship with the package (:mod:`envs.shipped`)."""
-        state = _START_CACHE.get(self._segment_key)
+        state = _START_CACHE.get(self._start_key)
+        if state is None and self.model == "reduced":  # instant: made, never shipped
+            state = self._settled_reduced_state()
+            _START_CACHE[self._start_key] = state
         if state is None:  # the shipped state of a registered env's segment (envs.shipped)
             state = shipped.load_start(self._segment_key, self.segment.get_state())
             if state is not None:
@@ -501,14 +558,41 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             _START_CACHE[self._segment_key] = state
         return state
 
+    def _settled_reduced_state(self) -> dict:
+        """:meth:`_settled_state` of the reduced segment: the same protocol (vented,
+        unloaded, ``settle_time`` at the settling damping rate, ``conditioning_cycles``
+        vacuum cycles, velocities zeroed), run on a copy of the segment whose only change is
+        the damping rate; its state, with this segment's config. A fraction of a second."""
+        seg = self.segment
+        settling = ReducedSegment(seg.config.with_(damping_rate=self._settle_damping),
+                                  seed=self.segment_seed)
+        settling.run(self.settle_time)
+        for _ in range(self.conditioning_cycles):  # jam fully, vent, settle again
+            settling.set_vacuum(1.0)
+            settling.run(CONDITIONING_JAM_TIME * self.time_scale)
+            settling.set_vacuum(0.0)
+            settling.run(self.settle_time)
+        state = settling.get_state()
+        state["v"] = np.zeros_like(state["v"])
+        state["config"] = seg.config
+        seg.check_state(state)
+        return state
+
     def _target_shape(self, j: int) -> np.ndarray:
-        """Core positions (world frame, m) of target ``j`` (simulated once, cached)."""
+        """Core positions (world frame, m) of target ``j`` (simulated once, cached). The
+        targets of ``model="reduced"`` are the DEM's (shipped, or simulated by a DEM env of
+        the same arguments), so both models face the same task."""
         shape = self._targets.get(j)
         if shape is None:
             key = self._target_key(j)
             shape = _TARGET_CACHE.get(key)
             if shape is None:
                 shape = shipped.load_target(key, self.config.n_core, self.config.dim)
+            if shape is None and self.model != "dem":
+                twin = type(self)(**{**self._kwargs, "model": "dem", "reduced_params": None,
+                                     "render_mode": None})
+                shape = twin._target_shape(j)
+                twin.close()
             if shape is None:
                 shape = self._simulate_target(self._target_load(j))
             _TARGET_CACHE[key] = shape
@@ -540,6 +624,36 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         return prev
 
     # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _reduced_config(cfg: SegmentConfig, params: Mapping[str, Any] | None
+                        ) -> ReducedConfig:
+        """``ReducedConfig.from_segment(cfg)`` with ``params`` (ReducedConfig fields) changed;
+        the moving mass estimated from ``cfg`` (:func:`jamgym.reduced.estimate_segment_mass`:
+        no DEM segment is built)."""
+        if cfg.dim != 2:
+            raise ValueError(f"model='reduced' is planar only (config.dim={cfg.dim}): use "
+                             "model='dem' for the 3D segment")
+        params = dict(params or {})
+        names = [f.name for f in fields(ReducedConfig)]
+        unknown = sorted(set(params) - set(names))
+        if unknown:
+            raise ValueError(f"reduced_params keys {unknown} are not ReducedConfig fields "
+                             f"(valid: {', '.join(n for n in names if n not in _REDUCED_FIXED)})")
+        fixed = sorted(set(params) & set(_REDUCED_FIXED))
+        if fixed:
+            raise ValueError(f"reduced_params may not set {fixed}: they follow config (the "
+                             "observation's size and frame)")
+        mass = params.pop("mass", "estimate")
+        try:
+            return ReducedConfig.from_segment(cfg, mass=mass, **params)
+        except (TypeError, ValueError) as err:
+            raise type(err)(f"reduced_params: {err}") from None
+
+    def _physics_steps(self) -> int:
+        """Time steps the segment has taken (for the errors' ``step``)."""
+        seg = self.segment
+        return seg.world.steps if self.model == "dem" else seg._steps
+
     def _apply_actuation(self, load: Any) -> None:
         if self.actuation == "tendon":
             self.segment.set_tendon_tension(load)
@@ -564,7 +678,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             parts.append([seg._payload / scale if self._hung else 0.0])
         obs = np.concatenate([np.asarray(p, dtype=np.float64).ravel() for p in parts])
         if not np.isfinite(obs).all():
-            raise SimulationError("non-finite observation", step=seg.world.steps, particle=-1)
+            raise SimulationError("non-finite observation", step=self._physics_steps(),
+                                  particle=-1)
         return np.clip(obs.astype(np.float32), self._obs_low, self._obs_high)
 
     def _terms(self, a: Any) -> dict[str, float]:
@@ -576,7 +691,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         e_pay = float(np.linalg.norm(seg.tip_position() - self._tip_at_hang)) / L \
             if self._hung else 0.0
         if not (math.isfinite(e_shape) and math.isfinite(e_pay)):
-            raise SimulationError("non-finite reward term", step=seg.world.steps, particle=-1)
+            raise SimulationError("non-finite reward term", step=self._physics_steps(),
+                                  particle=-1)
         cost, r_act = self._actuation_terms(a)
         terms = {"shape_error": e_shape, "payload_deflection": e_pay,
                  "actuation_cost": cost, "vacuum_cost": self._vacuum}
@@ -786,13 +902,55 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         return np.ascontiguousarray(np.asarray(fig.canvas.buffer_rgba())[:, :, :3])
 
     def _render_frame(self) -> np.ndarray:
-        from matplotlib.collections import PatchCollection
-        from matplotlib.patches import Circle
-
         seg = self.segment
         cfg = self.config
         fig = self._figure()
         ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+        if self.model == "dem":
+            self._draw_particles(ax)
+        else:
+            self._draw_sleeve_outline(ax)
+        core = seg.core_positions()
+        ax.plot(core[:, 0], core[:, 1], "-", color="tab:blue", lw=3)
+        ax.plot(self._target[:, 0], self._target[:, 1], "--", color="tab:red", lw=1.5)
+        if self.actuation == "tendon":
+            anchor = seg.tendon_anchor
+            ax.plot([core[-1, 0], anchor[0]], [core[-1, 1], anchor[1]], ":", color="k",
+                    lw=0.8 + 2.0 * self._last_action[1])
+        span = cfg.length + 2 * cfg.outer_radius
+        mid = self._base + 0.5 * cfg.length * self._axis
+        ax.set_xlim(mid[0] - 0.75 * span, mid[0] + 0.75 * span)
+        ax.set_ylim(mid[1] - 0.75 * span, mid[1] + 0.75 * span)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        ax.text(0.02, 0.97, f"t = {self._step_count * self._period:.2f} s  "
+                f"v = {self._vacuum:.2f}  a = {self._last_action[1]:.2f}"
+                + (f"  payload {1e3 * self._payload_mass:.0f} g" if self._hung else "")
+                + ("  (reduced)" if self.model == "reduced" else ""),
+                transform=ax.transAxes, va="top", fontsize=8)
+        return self._frame_pixels(fig)
+
+    def _draw_sleeve_outline(self, ax) -> None:
+        """The reduced segment's sleeve: the band of half-width ``config.outer_radius``
+        around the centreline (normals from the centreline's tangents), filled grey,
+        darker under vacuum (no beads: the model has none)."""
+        from matplotlib.patches import Polygon
+
+        x = self.segment.core_positions()
+        t = np.gradient(x, axis=0)
+        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
+        nrm = np.stack([-t[:, 1], t[:, 0]], axis=1) * self.config.outer_radius
+        outline = np.concatenate([x + nrm, (x - nrm)[::-1]])
+        grey = 0.55 + 0.35 * (1.0 - self._vacuum)  # darker under vacuum
+        ax.add_patch(Polygon(outline, closed=True, facecolor=(grey, grey, grey),
+                             edgecolor="0.25", lw=1.2))
+
+    def _draw_particles(self, ax) -> None:
+        """The DEM segment's beads (coloured by their contact force) and membrane."""
+        from matplotlib.collections import PatchCollection
+        from matplotlib.patches import Circle
+
+        seg = self.segment
         x = seg.world.positions
         r = seg.world.radii
         beads = seg.parts.beads
@@ -809,24 +967,6 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             grey = 0.7 * (1.0 - self._vacuum)  # darker under vacuum
             ax.add_collection(PatchCollection([Circle(x[i], r[i]) for i in shell],
                                               facecolor=(grey, grey, grey), edgecolor="none"))
-        core = seg.core_positions()
-        ax.plot(core[:, 0], core[:, 1], "-", color="tab:blue", lw=3)
-        ax.plot(self._target[:, 0], self._target[:, 1], "--", color="tab:red", lw=1.5)
-        if self.actuation == "tendon":
-            anchor = seg.tendon_anchor
-            ax.plot([core[-1, 0], anchor[0]], [core[-1, 1], anchor[1]], ":", color="k",
-                    lw=0.8 + 2.0 * self._last_action[1])
-        span = cfg.length + 2 * cfg.outer_radius
-        mid = self._base + 0.5 * cfg.length * self._axis
-        ax.set_xlim(mid[0] - 0.75 * span, mid[0] + 0.75 * span)
-        ax.set_ylim(mid[1] - 0.75 * span, mid[1] + 0.75 * span)
-        ax.set_aspect("equal")
-        ax.set_axis_off()
-        ax.text(0.02, 0.97, f"t = {self._step_count * self._period:.2f} s  "
-                f"v = {self._vacuum:.2f}  a = {self._last_action[1]:.2f}"
-                + (f"  payload {1e3 * self._payload_mass:.0f} g" if self._hung else ""),
-                transform=ax.transAxes, va="top", fontsize=8)
-        return self._frame_pixels(fig)
 
     def close(self) -> None:
         self._fig = None
@@ -853,6 +993,11 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
                              f"{_PICKLE_VERSION}): make the env anew")
         state = dict(state)
         del state["_pickle_version"]
+        # attributes added since version 2 began (a pickle of a DEM env made before them)
+        state.setdefault("model", "dem")
+        state.setdefault("reduced_config", None)
+        if "_segment_key" in state:
+            state.setdefault("_start_key", state["_segment_key"])
         self.__dict__.update(state)
         for name in self._NOT_PICKLED:
             setattr(self, name, None)

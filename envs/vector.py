@@ -5,7 +5,8 @@ stepped in one call.
 :class:`JamSegmentVectorEnv` (the registered ``vector_entry_point``;
 ``"JamSegment3D-v0"``: a :class:`JamSegment3DVectorEnv`, the same over
 :class:`envs.jam_segment3d.JamSegment3DEnv`). Each control step it
-runs the physics of all N segments in one compiled call (:func:`jamgym.world.step_worlds`),
+runs the physics of all N segments in one compiled call (:func:`jamgym.world.step_worlds`;
+with ``model="reduced"``: :func:`jamgym.step_reduced`, one call per vacuum sub-interval),
 one segment per thread, in parallel over the cores Numba uses (``numba.set_num_threads``
 or ``NUMBA_NUM_THREADS``). Each sub-environment is a full :class:`JamSegmentEnv` whose
 physics is advanced by the batch instead of by its own ``step``, so the vector env returns
@@ -27,7 +28,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space, concatenate, create_empty_array, iterate
 
-from jamgym import SimulationError
+from jamgym import SimulationError, step_reduced
 from jamgym._checks import check_int
 from jamgym.world import step_worlds
 
@@ -89,9 +90,12 @@ class JamSegmentVectorEnv(VectorEnv):
         self._autoreset_envs = np.zeros(self.num_envs, dtype=np.bool_)
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         cfg = first.config
+        #: the sub-environments' physics, ``"dem"`` or ``"reduced"`` (their ``model``)
+        self.model = first.model
         # the pressure jamming model only changes the world's pressure within a step: the
-        # whole control step then runs as one batched call with a pressure schedule
-        self._pressure_model = cfg.jamming_model == "pressure"
+        # whole control step then runs as one batched call with a pressure schedule (the
+        # reduced segment's law depends on the vacuum: one call per chunk, as "stiffness")
+        self._pressure_model = cfg.jamming_model == "pressure" and self.model == "dem"
         self._p_max = cfg.p_max if cfg.sleeve else 0.0
 
     # ------------------------------------------------------------------ reset
@@ -184,7 +188,7 @@ class JamSegmentVectorEnv(VectorEnv):
         ua = [e._begin_step(acts[i]) for i, e in zip(idx, envs, strict=True)]
         plans = [e._vacuum_plan(u) for e, (u, _) in zip(envs, ua, strict=True)]
         chunks = [n for n, _, _ in plans[0]]
-        worlds = [e.segment.world for e in envs]
+        worlds = [e.segment.world for e in envs] if self.model == "dem" else []
         errors: list[SimulationError | None]
         # pressure model: the chunk each env stopped in (len(chunks): none)
         reached = [len(chunks)] * len(envs)
@@ -197,14 +201,17 @@ class JamSegmentVectorEnv(VectorEnv):
                 if err is not None:
                     reached[k] = int(np.searchsorted(ends, worlds[k].steps - steps0[k],
                                                      side="right"))
-        else:  # the stiffness model changes the contact law: one call per chunk
+        else:  # the stiffness model and the reduced segment: one call per chunk
             errors = [None] * len(envs)
             for c in range(len(chunks)):
                 live = [k for k in range(len(envs)) if errors[k] is None]
                 for k in live:
                     envs[k].segment.set_vacuum(plans[k][c][1])
-                for k, err in zip(live, step_worlds([worlds[k] for k in live], [chunks[c]]),
-                                  strict=True):
+                if self.model == "reduced":
+                    errs = step_reduced([envs[k].segment for k in live], chunks[c])
+                else:
+                    errs = step_worlds([worlds[k] for k in live], [chunks[c]])
+                for k, err in zip(live, errs, strict=True):
                     if err is not None:
                         errors[k] = err
                     else:

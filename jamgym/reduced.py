@@ -55,7 +55,7 @@ from .world import SimulationError
 if TYPE_CHECKING:
     from .segment import SegmentConfig
 
-__all__ = ["ReducedConfig", "ReducedSegment", "step_reduced"]
+__all__ = ["ReducedConfig", "ReducedSegment", "step_reduced", "estimate_segment_mass"]
 
 
 @dataclass(frozen=True)
@@ -234,13 +234,14 @@ class ReducedConfig:
         return asdict(self)
 
     @classmethod
-    def from_segment(cls, cfg: SegmentConfig, mass: float | None = None, seed: int = 0,
+    def from_segment(cls, cfg: SegmentConfig, mass: float | str | None = None, seed: int = 0,
                      **changes) -> ReducedConfig:
         """The reduced model of the planar DEM segment ``cfg`` (a ``SegmentConfig``):
         the same length, node count, core EI and EA, axis, gravity, tendon anchor and
         total moving mass (``mass``, kg; if None: the bare core's ``rho A L`` when
         ``cfg.sleeve`` is False, else the non-fixed particles' true mass of
-        ``Segment(cfg, seed, relax=False)``, which builds the packing: seconds).
+        ``Segment(cfg, seed, relax=False)``, which builds the packing: seconds to a
+        minute; ``"estimate"``: :func:`estimate_segment_mass`, instant, within 1 %).
         ``changes`` set other fields (the sleeve law: placeholders until calibrated)."""
         from .segment import Segment, SegmentConfig
 
@@ -249,7 +250,9 @@ class ReducedConfig:
         if cfg.dim != 2:
             raise ValueError(f"SegmentConfig.dim={cfg.dim}: ReducedSegment is planar "
                              "(dim=2) for now")
-        if mass is None:
+        if mass == "estimate":
+            mass = estimate_segment_mass(cfg)
+        elif mass is None:
             if not cfg.sleeve:
                 mass = cfg.core_density * cfg.area * cfg.length
             else:
@@ -266,6 +269,50 @@ class ReducedConfig:
                         yield_moment_jammed=0.0, shortening_jammed=0.0)
         base.update(changes)
         return cls(**base)
+
+
+def estimate_segment_mass(cfg: SegmentConfig) -> float:
+    """Moving (non-fixed) true mass of the planar DEM segment ``Segment(cfg)``, kg, from
+    the config alone, without building the packing (``Segment(cfg).mass`` less the clamped
+    base node and base cap).
+
+    Core: ``rho A dx (n_core - 1.5)`` (the base node's half rests on the clamp). Packed
+    beads: each strip is filled to the area fraction ``phi`` (the packer picks the count
+    whose disc area is nearest), so the bead area is ``phi`` of both strips' area; a bead of
+    radius ``r`` weighs ``rho_b 4/3 pi r^3 row_factor``, and for the radii uniform in
+    ``r_b (1 +- spread/2)`` the mean of ``r^3`` over the mean of ``r^2`` is
+    ``r_b (1 + s^2/4) / (1 + s^2/12)``. Membrane lines and tip cap: their node counts and
+    latex weight, as built. Annulus layout: ``n_core beads_per_node`` beads of ``r_b``.
+    The estimate misses only the packing's last-bead rounding and the sampled radii's
+    scatter: within 1 % of the built segment (tested)."""
+    from .segment import SegmentConfig
+
+    if not isinstance(cfg, SegmentConfig):
+        raise TypeError(f"cfg must be a SegmentConfig, got {type(cfg).__name__}")
+    if cfg.dim != 2:
+        raise ValueError(f"SegmentConfig.dim={cfg.dim}: estimate_segment_mass is planar "
+                         "(dim=2) for now")
+    core = cfg.core_density * cfg.area * cfg.dx * (cfg.n_core - 1.5)
+    if not cfg.sleeve:
+        return float(core)
+    rb = cfg.bead_radius
+    if cfg.bead_layout == "annulus":
+        return float(core + cfg.n_core * cfg.beads_per_node * cfg.bead_density
+                     * 4.0 / 3.0 * math.pi * rb**3 * cfg.row_factor)
+    s = cfg.bead_radius_spread
+    rm = cfg.membrane_node_radius_m
+    R = cfg.membrane_radius_m
+    L = cfg.length
+    strip = (L - 2.0 * rm) * (R - rm - cfg.core_radius)  # one strip's area, m^2
+    disc_area = cfg.packing_fraction * 2.0 * strip  # sum of pi r^2 over the beads
+    r_eff = rb * (1.0 + s * s / 4.0) / (1.0 + s * s / 12.0)  # mean r^3 / mean r^2
+    beads = cfg.bead_density * 4.0 / 3.0 * r_eff * disc_area * cfg.row_factor
+    # membrane (two lines of ns - 1 nodes) and the tip cap, at the latex weight
+    ns = max(int(math.ceil(L / (2 * rm * 0.95))), 2)
+    ys = np.arange(cfg.core_radius + rm, R + 1e-12, 2 * rm * 0.95)
+    n_cap = 2 * (int((ys < R - 0.5 * rm).sum()) + 1)
+    light = 930.0 * cfg.membrane_thickness * cfg.depth_m * (L / ns)
+    return float(core + beads + (2 * (ns - 1) + n_cap) * light)
 
 
 class ReducedSegment:
