@@ -261,7 +261,8 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     :func:`jamgym.reduced.estimate_segment_mass`, so no DEM segment is built), with
     ``reduced_params`` (a mapping of other :class:`jamgym.ReducedConfig` fields, e.g.
     ``{"dt": 2e-3}``; not ``length``, ``n_nodes``, ``axis``) changed. It steps at its own
-    ``dt`` (default 1e-3 s: 20 steps per control step) and runs about 100x faster.
+    ``dt`` (default 1e-3 s: 20 steps per control step); the env runs about 300 times as
+    many steps/s as the DEM env (``benchmarks/reduced_env.py``, docs/environments.md).
     Everything else is the same: spaces, reward, episode length, the vacuum lag, the
     tendon, payload and lateral load, the random draws of ``reset`` for a seed, divergence
     handling, pickling, and the targets, which are the DEM's (the shipped ones; otherwise

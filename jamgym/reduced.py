@@ -627,6 +627,15 @@ class ReducedSegment:
         self._apply()
 
 
+#: the state arrays of a segment that the batched kernel takes, in its order
+_BATCH_COLUMNS = ("_par", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st", "_stats")
+#: :func:`step_reduced`'s typed lists of the last few batches (segment ids -> (the arrays,
+#: the lists)); an entry is used only while it holds the very same arrays (the segments
+#: update them in place), so a new segment at an old id rebuilds it
+_BATCH_CACHE: dict[tuple[int, ...], tuple[list, list]] = {}
+_BATCH_CACHE_SIZE = 8
+
+
 def step_reduced(segments: Sequence[ReducedSegment], n: int) -> list[SimulationError | None]:
     """Advance several reduced segments ``n`` steps each in one compiled call, in parallel
     over segments; each follows exactly the trajectory of ``segment.step(n)`` (bit for bit).
@@ -644,13 +653,22 @@ def step_reduced(segments: Sequence[ReducedSegment], n: int) -> list[SimulationE
     n = check_int("n", n, 0, None)
     if not segs or n == 0:
         return [None] * len(segs)
-    cols = ("_par", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st", "_stats")
-    lists = []
-    for c in cols:
-        lst = List()
-        for sg in segs:
-            lst.append(getattr(sg, c))
-        lists.append(lst)
+    arrays = [[getattr(sg, c) for sg in segs] for c in _BATCH_COLUMNS]
+    key = tuple(id(sg) for sg in segs)
+    hit = _BATCH_CACHE.get(key)
+    if hit is not None and all(a is b for mine, theirs in zip(hit[0], arrays, strict=True)
+                               for a, b in zip(mine, theirs, strict=True)):
+        lists = hit[1]
+    else:  # typed lists cost ~0.1 ms per array to build: reuse them while the arrays are
+        lists = []
+        for col in arrays:
+            lst = List()
+            for a in col:
+                lst.append(a)
+            lists.append(lst)
+        if len(_BATCH_CACHE) >= _BATCH_CACHE_SIZE:
+            del _BATCH_CACHE[next(iter(_BATCH_CACHE))]
+        _BATCH_CACHE[key] = (arrays, lists)
     out = np.zeros((len(segs), 3), dtype=np.int64)
     _rk.run_reduced_batch(n, *lists, out)
     return [sg._advanced(int(o[0]), int(o[1]), int(o[2])) for sg, o in zip(segs, out,

@@ -4,7 +4,8 @@ governs ``gymnasium.make``/``make_vec``, a finished episode refuses more steps, 
 vector env checks the shape of its action batch.
 
 Short episodes of the default planar segment (its start state and target are cached for
-the whole module; ``JamSegment-v1`` adds one conditioning cycle to its start state).
+the whole module; ``JamSegment-v1`` adds one conditioning cycle to its start state); the
+pickling tests run for both physics models (``model="dem"`` and ``"reduced"``).
 """
 
 from __future__ import annotations
@@ -45,13 +46,14 @@ def _continue(env, clones, actions):
     return ref
 
 
+@pytest.mark.parametrize("model", ["dem", "reduced"])
 @pytest.mark.parametrize("kwargs", [
     dict(),
     dict(actuation="tip_force"),
     dict(observe_payload=True, lateral_load_range=(0.05, 0.15), actuation_weight=0.2),
 ], ids=["tendon", "tip_force", "payload_lateral"])
-def test_pickle_and_deepcopy_continue_mid_episode_bit_for_bit(kwargs):
-    env = JamSegmentEnv(**KW, **kwargs)
+def test_pickle_and_deepcopy_continue_mid_episode_bit_for_bit(kwargs, model):
+    env = JamSegmentEnv(**KW, **kwargs, model=model)
     rng = np.random.default_rng(5)
     env.reset(seed=3, options=OPTIONS)
     for _ in range(3):  # past the hang (step 2): payload and lateral load on
@@ -65,9 +67,10 @@ def test_pickle_and_deepcopy_continue_mid_episode_bit_for_bit(kwargs):
     assert all(r[4]["lateral_load"] == 0.1 for r in ref[:-1])
 
 
-def test_pickle_of_jamsegment_v1_through_gymnasium_make_continues_the_lateral_load():
+@pytest.mark.parametrize("model", ["dem", "reduced"])
+def test_pickle_of_jamsegment_v1_through_gymnasium_make_continues_the_lateral_load(model):
     """The registered v1 (lateral load drawn, one conditioning cycle) with its wrappers."""
-    env = gym.make("JamSegment-v1", **KW)
+    env = gym.make("JamSegment-v1", **KW, model=model)
     env.reset(seed=11, options={"payload_fraction": 0.0})
     rng = np.random.default_rng(2)
     for _ in range(2):
@@ -79,8 +82,9 @@ def test_pickle_of_jamsegment_v1_through_gymnasium_make_continues_the_lateral_lo
     assert all(r[4]["lateral_load"] == load for r in ref[:-2])
 
 
-def test_pickle_of_the_native_vector_env_continues_bit_for_bit():
-    vec = JamSegmentVectorEnv(2, **KW)
+@pytest.mark.parametrize("model", ["dem", "reduced"])
+def test_pickle_of_the_native_vector_env_continues_bit_for_bit(model):
+    vec = JamSegmentVectorEnv(2, **KW, model=model)
     vec.reset(seed=[4, 5], options=OPTIONS)
     rng = np.random.default_rng(9)
     for _ in range(3):
@@ -98,10 +102,11 @@ def test_pickle_of_the_native_vector_env_continues_bit_for_bit():
                 assert np.array_equal(r[4][k], out[4][k]), k
 
 
-def test_unpickling_never_writes_the_process_caches():
+@pytest.mark.parametrize("model", ["dem", "reduced"])
+def test_unpickling_never_writes_the_process_caches(model):
     """A pickle may come from another machine: the restored env keeps its start state and
     targets to itself, even through a reset."""
-    env = JamSegmentEnv(**KW)
+    env = JamSegmentEnv(**KW, model=model)
     env.reset(seed=0)
     blob = pickle.dumps(env)
     saved = dict(jam_segment._START_CACHE), dict(jam_segment._TARGET_CACHE)

@@ -339,3 +339,48 @@ def test_evaluate_command_runs_a_baseline_on_the_reduced_physics(tmp_path, capsy
     with pytest.raises(SystemExit):
         main(["evaluate", "--physics", "fem", "--agent", "pid"])
     assert "invalid choice: 'fem'" in capsys.readouterr().err
+
+
+def test_train_records_the_physics_and_resume_and_evaluate_keep_it(tmp_path, capsys):
+    """A tiny PPO run on the reduced v1: ``physics`` in config.yaml and in its env_kwargs;
+    a resume keeps it (and refuses another); ``jamgym evaluate --model RUN`` defaults to
+    the run's physics, ``--physics dem`` evaluates the same policy on the DEM."""
+    import yaml
+
+    from agents.cli import main
+    from agents.train import TrainConfigError, _plan_resume, train
+
+    hp = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [8]},
+          "residual": None}
+    run = train(timesteps=64, n_envs=2, seed=1, out_dir=tmp_path / "run",
+                env_kwargs={"episode_length": 10}, hyperparams=hp, eval_freq=64,
+                eval_episodes=2, checkpoint_freq=64, env_id="JamSegment-v1",
+                physics="reduced")
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["physics"] == "reduced" and cfg["env_kwargs"]["model"] == "reduced"
+    assert _plan_resume(run, 128, {}).env_kwargs["model"] == "reduced"
+    with pytest.raises(TrainConfigError, match="physics cannot be given with resume"):
+        train(resume=run, timesteps=128, physics="dem")
+    with pytest.raises(TrainConfigError, match="contradicts env_kwargs model='dem'"):
+        train(timesteps=64, out_dir=tmp_path / "x", env_kwargs={"model": "dem"},
+              physics="reduced")
+    base = ["evaluate", "--model", str(run), "--agent", "ppo", "--episodes", "1",
+            "--no-progress", "--env-kwargs", '{"episode_length": 3}']
+    assert main([*base, "--out", str(tmp_path / "e1")]) == 0
+    res = json.loads((tmp_path / "e1" / "results.json").read_text())["ppo"]
+    assert res["physics"] == "reduced" and res["env_id"] == "JamSegment-v1"
+    assert main([*base, "--physics", "dem", "--out", str(tmp_path / "e2")]) == 0
+    res = json.loads((tmp_path / "e2" / "results.json").read_text())["ppo"]
+    assert res["physics"] == "dem" and math.isfinite(res["mean_return"])
+    assert "(DEM physics)" in capsys.readouterr().out
+
+
+def test_a_dem_env_pickled_before_the_model_argument_still_loads(dem_v1):
+    """A version-2 pickle without the attributes this change added reads as a DEM env."""
+    state = dem_v1.__getstate__()
+    for key in ("model", "reduced_config", "_start_key"):
+        del state[key]
+    old = JamSegmentEnv.__new__(JamSegmentEnv)
+    old.__setstate__(state)
+    assert old.model == "dem" and old.reduced_config is None
+    assert old._start_key == dem_v1._segment_key

@@ -492,3 +492,32 @@ def test_step_reduced_batches_bit_for_bit():
         assert a.time == b.time
     with pytest.raises(ValueError, match="distinct"):
         step_reduced([batch[0], batch[0]], 1)
+
+
+def test_step_reduced_reuses_its_batch_only_for_the_same_arrays():
+    """Repeated calls on the same segments (their typed lists cached), with loads and a
+    restored state changed between them, and a batch whose segments are new objects, all
+    follow the serial trajectories bit for bit."""
+    from jamgym import step_reduced
+
+    cfg = ReducedConfig(dt=5e-3)
+    serial = [ReducedSegment(cfg) for _ in range(2)]
+    batch = [ReducedSegment(cfg) for _ in range(2)]
+    start = serial[0].get_state()
+    for rnd in range(3):
+        for k, (a, b) in enumerate(zip(serial, batch, strict=True)):
+            for seg in (a, b):
+                seg.set_vacuum(0.2 * rnd + 0.1 * k)
+                seg.set_tendon_tension(0.3 * rnd)
+                if rnd == 2:
+                    seg.set_state(start)
+            a.step(40)
+        assert step_reduced(batch, 40) == [None, None]
+        for a, b in zip(serial, batch, strict=True):
+            np.testing.assert_array_equal(a.core_positions(), b.core_positions())
+    for _ in range(2):  # fresh segments (new arrays), possibly at reused ids
+        batch = [ReducedSegment(cfg) for _ in range(2)]
+        ref = ReducedSegment(cfg)
+        ref.step(10)
+        step_reduced(batch, 10)
+        np.testing.assert_array_equal(batch[1].core_positions(), ref.core_positions())
