@@ -670,9 +670,9 @@ def _run(args: argparse.Namespace) -> int:
                               progress=not args.no_progress, model=args.model, params=params,
                               record=args.plot, env_id=env_id,
                               deterministic=args.deterministic, expected=args.expected)
-    print(f"{env_id} ({physics_label(env_kwargs)} physics): {args.episodes} episodes per "
-          f"agent, reset seeds {args.seed}.."
+    print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
+    print(f"physics: {physics_label(env_kwargs)}")
     print(format_table(results))
     if len(results) > 1:
         print(format_paired(results))
@@ -693,8 +693,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def physics_label(env_kwargs: dict[str, Any]) -> str:
-    """``"DEM"`` or ``"reduced-order"``: what the env arguments simulate."""
-    return "reduced-order" if env_kwargs.get("model") == "reduced" else "DEM"
+    """What the env arguments simulate: the DEM, or the reduced-order segment."""
+    if env_kwargs.get("model") == "reduced":
+        return "reduced-order segment (uncalibrated placeholders)"
+    return "DEM"
 
 
 def _check_model_fits(args: argparse.Namespace, env_id: str, env_kwargs: dict[str, Any],

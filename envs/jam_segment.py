@@ -261,8 +261,9 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     :func:`jamgym.reduced.estimate_segment_mass`, so no DEM segment is built), with
     ``reduced_params`` (a mapping of other :class:`jamgym.ReducedConfig` fields, e.g.
     ``{"dt": 2e-3}``; not ``length``, ``n_nodes``, ``axis``) changed. It steps at its own
-    ``dt`` (default 1e-3 s: 20 steps per control step); the env runs about 300 times as
-    many steps/s as the DEM env (``benchmarks/reduced_env.py``, docs/environments.md).
+    ``dt`` (default 1e-3 s: 20 steps per control step); the env ran 270-310 times as many
+    steps/s as the DEM env on one thread (``benchmarks/reduced_env.py``,
+    docs/environments.md).
     Everything else is the same: spaces, reward, episode length, the vacuum lag, the
     tendon, payload and lateral load, the random draws of ``reset`` for a seed, divergence
     handling, pickling, and the targets, which are the DEM's (the shipped ones; otherwise
@@ -273,8 +274,9 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
 
     The reduced model's sleeve law (stiffness, yield moment, hardening, shortening and
     damping against the vacuum) holds **uncalibrated placeholders** of the right order:
-    its behaviour is not fitted to, and does not agree with, the DEM (calibration is a
-    later step of issue 21). Use it for fast experiments, and evaluate on the DEM.
+    it is not fitted to the DEM, and its agreement with the DEM is neither measured nor
+    claimed (calibration is a later step of issue 21). Use it for fast experiments, and
+    evaluate on the DEM.
 
     ## Version History
 

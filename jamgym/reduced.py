@@ -34,9 +34,12 @@ contacts:
 :func:`step_reduced` advances many segments in one compiled call, in parallel over
 segments (bit for bit their serial trajectories), for the vector envs.
 
+The planar envs run it with ``model="reduced"`` (``envs.jam_segment``; the moving mass from
+:func:`estimate_segment_mass`, so no DEM segment is built).
+
 Not yet: calibration from the DEM (every default marked *placeholder* below is a guess of
-the right order, to be fitted), the 3D model, env integration, a check that refuses
-configurations outside the calibrated range.
+the right order, to be fitted), the 3D model, a check that refuses configurations outside
+the calibrated range.
 """
 
 from __future__ import annotations

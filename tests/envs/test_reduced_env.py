@@ -329,7 +329,8 @@ def test_evaluate_command_runs_a_baseline_on_the_reduced_physics(tmp_path, capsy
             "bang-bang", "--episodes", "1", "--no-progress", "--out", str(out)]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "JamSegment-v1 (reduced-order physics)" in printed
+    assert "JamSegment-v1: 1 episodes per agent" in printed
+    assert "physics: reduced-order segment (uncalibrated placeholders)" in printed
     res = json.loads((out / "results.json").read_text())["bang-bang"]
     assert res["physics"] == "reduced" and res["env_kwargs"]["model"] == "reduced"
     assert res["episodes"] == 1 and math.isfinite(res["mean_return"])
@@ -372,7 +373,7 @@ def test_train_records_the_physics_and_resume_and_evaluate_keep_it(tmp_path, cap
     assert main([*base, "--physics", "dem", "--out", str(tmp_path / "e2")]) == 0
     res = json.loads((tmp_path / "e2" / "results.json").read_text())["ppo"]
     assert res["physics"] == "dem" and math.isfinite(res["mean_return"])
-    assert "(DEM physics)" in capsys.readouterr().out
+    assert "physics: DEM" in capsys.readouterr().out
 
 
 def test_a_dem_env_pickled_before_the_model_argument_still_loads(dem_v1):
