@@ -653,8 +653,9 @@ def _prepare(args: argparse.Namespace) -> dict[str, Any]:
                 raise UsageError(f"{what}: {err}") from None
     finally:
         venv.close()
+    trained = physics_of(cfg.get("env_kwargs")) if cfg and "ppo" in agents else None
     return {"agents": agents, "env_id": env_id, "env_kwargs": env_kwargs, "params": params,
-            "out": out}
+            "out": out, "trained_physics": trained}
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -672,7 +673,12 @@ def _run(args: argparse.Namespace) -> int:
                               deterministic=args.deterministic, expected=args.expected)
     print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
-    print(f"physics: {physics_label(env_kwargs)}")
+    trained = plan["trained_physics"]
+    if trained is not None:  # the physics the --model policy was trained on, in the results
+        results["ppo"]["trained_physics"] = trained
+    print(f"physics: {physics_label(env_kwargs)}" + (
+        f" (the --model policy was trained on: {physics_label({'model': trained})})"
+        if trained is not None else ""))
     print(format_table(results))
     if len(results) > 1:
         print(format_paired(results))

@@ -134,6 +134,8 @@ class JamSegment3DEnv(JamSegmentEnv):
     | ``target_directions``  | (pi/6, 5pi/6, 3pi/2) | bending direction of each target, rad  |
     |                        |                   | from n1 toward n2                          |
     | ``settle_time``        | 0.4 x time_scale  | s of damped settling (2 s by default)      |
+    | ``model``              | "dem"             | only ``"dem"``: the reduced-order segment  |
+    |                        |                   | (``model="reduced"``) is planar for now    |
 
     Defaults measured on the default 3D segment (vented, settled; one tendon at 0 degrees,
     damped settling): 2 N bends the tip 0.17 L off the axis, 3 N 0.35 L, 4 N 0.58 L
@@ -176,6 +178,7 @@ class JamSegment3DEnv(JamSegmentEnv):
         observe_payload: bool = False,
         lateral_load_range: tuple[float, float] = (0.0, 0.0),
         conditioning_cycles: int = 0,
+        model: str = "dem",
         render_mode: str | None = None,
     ) -> None:
         kwargs = dict(
@@ -187,7 +190,7 @@ class JamSegment3DEnv(JamSegmentEnv):
             target_actuations=target_actuations, target_directions=target_directions,
             settle_time=settle_time, segment_seed=segment_seed,
             observe_payload=observe_payload, lateral_load_range=lateral_load_range,
-            conditioning_cycles=conditioning_cycles, render_mode=render_mode)
+            conditioning_cycles=conditioning_cycles, model=model, render_mode=render_mode)
         cfg = SegmentConfig(dim=3) if config is None else config
         if isinstance(cfg, SegmentConfig) and cfg.dim == 3:
             ts = math.sqrt(cfg.mass_scaling)
@@ -219,7 +222,7 @@ class JamSegment3DEnv(JamSegmentEnv):
             settle_time=_SETTLE_TIME * ts if settle_time is None else settle_time,
             segment_seed=segment_seed, observe_payload=observe_payload,
             lateral_load_range=lateral_load_range, conditioning_cycles=conditioning_cycles,
-            render_mode=render_mode)
+            model=model, render_mode=render_mode)
         self._kwargs = kwargs  # this class's own arguments
 
     # ------------------------------------------------------------------ hooks

@@ -373,7 +373,9 @@ def test_train_records_the_physics_and_resume_and_evaluate_keep_it(tmp_path, cap
     assert main([*base, "--physics", "dem", "--out", str(tmp_path / "e2")]) == 0
     res = json.loads((tmp_path / "e2" / "results.json").read_text())["ppo"]
     assert res["physics"] == "dem" and math.isfinite(res["mean_return"])
-    assert "physics: DEM" in capsys.readouterr().out
+    assert res["trained_physics"] == "reduced"
+    assert "physics: DEM (the --model policy was trained on: reduced-order segment" in \
+        capsys.readouterr().out
 
 
 def test_a_dem_env_pickled_before_the_model_argument_still_loads(dem_v1):
@@ -385,3 +387,12 @@ def test_a_dem_env_pickled_before_the_model_argument_still_loads(dem_v1):
     old.__setstate__(state)
     assert old.model == "dem" and old.reduced_config is None
     assert old._start_key == dem_v1._segment_key
+
+
+def test_the_3d_env_refuses_the_reduced_model_clearly():
+    from envs.jam_segment3d import JamSegment3DEnv
+
+    with pytest.raises(ValueError, match=r"model='reduced' is planar only \(config.dim=3\)"):
+        JamSegment3DEnv(model="reduced")
+    with pytest.raises(ValueError, match=r"model='fem' is not one of 'dem', 'reduced'"):
+        JamSegment3DEnv(model="fem")
