@@ -243,7 +243,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     actions, vacuum, errors) for :func:`plot_episode`.
 
     Returns a dict: ``agent``, ``episodes``, ``seeds``, ``env_id``, ``env_kwargs``,
-    ``mean_return``,
+    ``physics`` (``"dem"`` or ``"reduced"``: the env's ``model``), ``mean_return``,
     ``std_return`` (sample standard deviation), ``stderr_return``, ``returns``, for each
     metric of the module docstring ``mean_<metric>`` and ``std_<metric>``,
     ``unstable_count``, and ``per_episode`` (one dict per episode).
@@ -286,7 +286,8 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     mean, std, stderr = _summary(returns)
     result: dict[str, Any] = {
         "agent": label, "episodes": episodes, "seeds": [seed + i for i in range(episodes)],
-        "env_id": env_id, "env_kwargs": _to_jsonable(kwargs), "num_envs": num_envs,
+        "env_id": env_id, "env_kwargs": _to_jsonable(kwargs),
+        "physics": str(kwargs.get("model") or "dem"), "num_envs": num_envs,
         "mean_return": mean, "std_return": std, "stderr_return": stderr, "returns": returns,
     }
     if isinstance(agent, str) and agent != "ppo":
@@ -594,7 +595,14 @@ def _prepare(args: argparse.Namespace) -> dict[str, Any]:
     check_int("--num-envs", args.num_envs, 1, None)
     check_int("--seed", args.seed, 0, None)
     # the training command's parsers (no torch)
-    from agents.train import ENV_ID, parse_env_kwargs, run_config
+    from agents.train import (
+        ENV_ID,
+        REDUCED_ENV_IDS,
+        parse_env_kwargs,
+        physics_of,
+        run_config,
+        with_physics,
+    )
 
     cfg = run_config(args.model) if args.model is not None else None
     env_id = args.env
@@ -604,6 +612,13 @@ def _prepare(args: argparse.Namespace) -> dict[str, Any]:
         env_kwargs = parse_env_kwargs(args.env_kwargs, env_id)
     except (TypeError, ValueError) as err:
         raise UsageError(f"--env-kwargs: {err}") from None
+    physics = args.physics
+    if physics is None and "model" not in env_kwargs and cfg and env_id in REDUCED_ENV_IDS:
+        physics = physics_of(cfg.get("env_kwargs"))  # the --model run's own physics
+    try:
+        env_kwargs = with_physics(env_kwargs, physics, env_id)
+    except ValueError as err:
+        raise UsageError(f"--physics: {err}") from None
     if "ppo" in agents:  # before building any env (a 3D one takes a minute)
         _check_model_fits(args, env_id, env_kwargs, cfg)
     try:
@@ -638,8 +653,9 @@ def _prepare(args: argparse.Namespace) -> dict[str, Any]:
                 raise UsageError(f"{what}: {err}") from None
     finally:
         venv.close()
+    trained = physics_of(cfg.get("env_kwargs")) if cfg and "ppo" in agents else None
     return {"agents": agents, "env_id": env_id, "env_kwargs": env_kwargs, "params": params,
-            "out": out}
+            "out": out, "trained_physics": trained}
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -657,6 +673,12 @@ def _run(args: argparse.Namespace) -> int:
                               deterministic=args.deterministic, expected=args.expected)
     print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
+    trained = plan["trained_physics"]
+    if trained is not None:  # the physics the --model policy was trained on, in the results
+        results["ppo"]["trained_physics"] = trained
+    print(f"physics: {physics_label(env_kwargs)}" + (
+        f" (the --model policy was trained on: {physics_label({'model': trained})})"
+        if trained is not None else ""))
     print(format_table(results))
     if len(results) > 1:
         print(format_paired(results))
@@ -674,6 +696,13 @@ def _run(args: argparse.Namespace) -> int:
                              expected=args.expected)
             print(f"wrote {p}")
     return 0
+
+
+def physics_label(env_kwargs: dict[str, Any]) -> str:
+    """What the env arguments simulate: the DEM, or the reduced-order segment."""
+    if env_kwargs.get("model") == "reduced":
+        return "reduced-order segment (uncalibrated placeholders)"
+    return "DEM"
 
 
 def _check_model_fits(args: argparse.Namespace, env_id: str, env_kwargs: dict[str, Any],
@@ -711,6 +740,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "ppo when --model is given)")
     p.add_argument("--model", default=None,
                    help="PPO run directory or model .zip (for --agent ppo)")
+    p.add_argument("--physics", choices=["dem", "reduced"], default=None,
+                   help="the segment model: dem (the DEM) or reduced (the fast reduced-order "
+                        "segment, planar envs only; uncalibrated); default: the --model "
+                        "run's, else dem")
     p.add_argument("--episodes", type=int, default=10, help="episodes per agent")
     p.add_argument("--seed", type=int, default=0, help="reset seed of episode 0 (i: seed+i)")
     p.add_argument("--num-envs", type=int, default=1, help="episodes run in parallel")
