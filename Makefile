@@ -5,18 +5,18 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 OUT    ?= out
 
-.PHONY: demo test lint bench bench-peers bench-segment install install-test clean
+.PHONY: demo test test-long lint bench bench-peers bench-segment install install-test clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
+	$(PIP) install -qq --upgrade pip
 
 $(VENV)/.installed: $(PY) pyproject.toml constraints.txt
-	$(PIP) install -q -e . -c constraints.txt
+	$(PIP) install -qq -e . -c constraints.txt
 	touch $@
 
 $(VENV)/.installed-test: $(PY) pyproject.toml constraints.txt
-	$(PIP) install -q -e '.[dev,train,sweep]' -c constraints.txt
+	$(PIP) install -qq -e '.[dev,train,sweep]' -c constraints.txt
 	touch $@
 
 install: $(VENV)/.installed
@@ -29,6 +29,10 @@ demo: install
 test: install-test
 	$(PY) -m pytest -q -n auto --dist loadfile --durations=20
 
+# the whole suite with the extra cases marked `long` (about 6 more CPU minutes)
+test-long: install-test
+	JAMGYM_LONG_TESTS=1 $(PY) -m pytest -q -n auto --dist loadfile --durations=20
+
 lint: install-test
 	$(VENV)/bin/ruff check jamgym envs agents tests benchmarks
 
@@ -39,7 +43,7 @@ bench-peers: install
 	$(PY) benchmarks/peers.py
 
 bench-segment: install
-	$(PIP) install -q -e '.[bench]' -c constraints.txt
+	$(PIP) install -qq -e '.[bench]' -c constraints.txt
 	$(PY) benchmarks/segment.py
 
 clean:

@@ -19,7 +19,9 @@ from jamgym.measure import tip_stiffness
 
 pytestmark = pytest.mark.slow
 
-LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
+LEVELS = (0.0, 0.5, 1.0)
+#: the levels between, 0.25 and 0.75 (docs/physics.md's table): with JAMGYM_LONG_TESTS=1
+LONG_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
 PUBLISHED_RATIO = (2.0, 8.0)
 
 
@@ -35,14 +37,17 @@ def _report(res: dict, plane: float) -> str:
     return "\n".join(lines)
 
 
-def test_3d_tip_stiffness_rises_monotonically_with_vacuum(record_property):
+@pytest.mark.parametrize("levels", [pytest.param(LEVELS, id="3-levels"),
+                                    pytest.param(LONG_LEVELS, id="5-levels",
+                                                 marks=pytest.mark.long)])
+def test_3d_tip_stiffness_rises_monotonically_with_vacuum(levels, record_property):
     cfg = SegmentConfig(dim=3)
-    res = {v: tip_stiffness(cfg, v, seed=0) for v in LEVELS}
+    res = {v: tip_stiffness(cfg, v, seed=0) for v in levels}
     print("\n" + _report(res, 0.0))
     record_property("stiffness_N_per_m", {v: r.stiffness for v, r in res.items()})
     record_property("jammed_vented_ratio", res[1.0].stiffness / res[0.0].stiffness)
     for v, r in res.items():
         assert r.converged, f"v={v}: equilibrium not reached: {r.windows}"
         assert r.relative_err < 0.05
-    ks = [res[v].stiffness for v in LEVELS]
+    ks = [res[v].stiffness for v in levels]
     assert all(ks[i + 1] > ks[i] for i in range(len(ks) - 1)), ks

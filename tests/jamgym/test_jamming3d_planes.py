@@ -20,7 +20,9 @@ from jamgym.measure import shape_locking_sweep, tip_stiffness
 pytestmark = pytest.mark.slow
 
 TENSION = 2.0  # N: bends the vented hanging 3D segment's tip ~25-37 mm
-PLANES = (0.0, 135.0)  # degrees from n1
+# degrees from n1; between two tendons (135) only with JAMGYM_LONG_TESTS=1 (the oblique
+# plane's stiffness above is tested by default)
+PLANES = (0.0, pytest.param(135.0, marks=pytest.mark.long))
 
 
 def test_3d_jamming_stiffens_an_oblique_plane(record_property):
@@ -35,7 +37,7 @@ def test_3d_jamming_stiffens_an_oblique_plane(record_property):
     assert res[1.0].stiffness > 8.0 * res[0.0].stiffness
 
 
-@pytest.fixture(scope="module", params=PLANES, ids=lambda p: f"{p:g}deg")
+@pytest.fixture(scope="module", params=PLANES, ids=["0deg", "135deg"])
 def shape_lock(request):
     cfg = SegmentConfig(dim=3, bend_direction=math.radians(request.param))
     vented, jammed = shape_locking_sweep(cfg, TENSION, (0.0, 1.0), seed=0)
