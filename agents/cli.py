@@ -67,12 +67,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="replace the figure of an earlier run in --out (default: refuse)")
     p.set_defaults(func=_demo)
     # the agents' subcommands register themselves (heavy imports stay inside their handlers)
-    from agents import characterise, evaluate, studies, train
+    from agents import calibrate, characterise, evaluate, studies, train
 
     evaluate.add_parser(sub)
     train.add_parser(sub)
     studies.add_parser(sub)
     characterise.add_parser(sub)
+    calibrate.add_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 
