@@ -18,8 +18,9 @@ damping    ``damping_rate``, ``bending_retardation``        free-vibration dampi
                                                             vented and jammed
 =========  ===============================================  =================================
 
-(shortening first: it shortens the segment, which stiffens it; vented, stiffness and
-yield are iterated twice: each moves the others' points a little.)
+(shortening first: it shortens the segment, which stiffens it; the others run twice,
+since each moves the others' points a little: the hinges' Kelvin-Voigt time, say, changes
+how far a sleeve yields in the fixed settling time.)
 
 DEM side (the reference). Every measurement is a pure function of :mod:`jamgym.measure`
 run through :func:`jamgym.sweep.run_sweep` (cached under the sweep's hash of config,
@@ -588,8 +589,8 @@ STAGES: tuple[Stage, ...] = (
                       ("bending_retardation", 1e-7, 0.1, "log"))),
 )
 #: the order the stages run in (vented and stiffness iterated)
-STAGE_ORDER = ("shortening", "vented", "stiffness", "yield", "vented", "stiffness", "yield",
-               "damping")
+STAGE_ORDER = ("shortening", "vented", "stiffness", "yield", "damping", "vented", "stiffness",
+               "yield", "damping")
 
 
 def _to_x(value: float, lo: float, hi: float, kind: str) -> float:
