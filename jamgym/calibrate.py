@@ -825,7 +825,8 @@ def dem_records(cache_dir: str | os.PathLike, rows: Mapping[str, list[dict]], se
 
     cache = Cache(cache_dir)
     out = {}
-    for tag, v in (("jammed", 1.0), ("vented", 0.0), ("half", 0.5)):
+    for tag, name in (("jammed", "v=1"), ("vented", "v=0"), ("half", "v=0.5"),
+                      ("jammed_small", "v=1 F=0.02N")):
         for r in rows.get(f"jam_cycle_{tag}", []):
             if r.get("status") != "ok" or r.get("seed") != seed:
                 continue
@@ -834,7 +835,7 @@ def dem_records(cache_dir: str | os.PathLike, rows: Mapping[str, list[dict]], se
             if "time" not in det:
                 continue
             step = max(1, -(-len(det["time"]) // max_samples))
-            out[f"jam_cycle v={v:g} damping_ratio"] = {
+            out[f"jam_cycle {name} damping_ratio"] = {
                 "time": list(det["time"][::step]), "deflection": list(det["deflection"][::step])}
     return out
 
@@ -1226,8 +1227,10 @@ def write_plots(doc: Mapping, out: str | os.PathLike) -> list[Path]:
             ax.plot(r["time"], 1e3 * (r["deflection"] - r["deflection"][-1]), "k-",
                     lw=0.8, label="reduced model")
             fdem = next((q["dem"] for q in by("jam_cycle") if q["vacuum"] == p["vacuum"]
-                         and q["quantity"] == "frequency"), math.nan)
-            ax.set_title(f"free vibration v = {p['vacuum']:g}: DEM f = {fdem:.3g} Hz, "
+                         and q["args"] == p["args"] and q["quantity"] == "frequency"),
+                        math.nan)
+            ax.set_title(f"free vibration v = {p['vacuum']:g}, release "
+                         f"{p['args']['release_force']:g} N: DEM f = {fdem:.3g} Hz, "
                          f"zeta = {p['dem']:.3g}; model f = {r['frequency']:.3g} Hz, "
                          f"zeta = {r['damping_ratio']:.3g}", fontsize=7)
             ax.set_xlabel("time after release (s)")

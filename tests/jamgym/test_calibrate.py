@@ -135,16 +135,14 @@ def test_shipped_calibration_reruns_to_its_recorded_values(rerun):
 KNOWN_MISSES: dict[str, str] = {
     "deflection v=1 F=0.5N": "jammed 0.5 N: DEM 0.447 mm, model 0.374 mm (-16.4 %): the "
                              "DEM softens before it slips, the model's hinge is elastic",
-    "deflection v=1 F=1N": "jammed 1 N: DEM 3.94 mm, model 2.20 mm (-44.2 %): the DEM's "
+    "deflection v=1 F=1N": "jammed 1 N: DEM 3.94 mm, model 2.10 mm (-46.7 %): the DEM's "
                            "slip between 0.5 and 1 N",
-    "deflection v=1 F=2N": "jammed 2 N: DEM 7.50 mm, model 8.46 mm (+12.7 %): the fit's "
-                           "compromise with 1 N",
-    "deflection v=0.5 F=1N": "v = 0.5, 1 N: DEM 13.0 mm, model 15.6 mm (+20.0 %): "
+    "deflection v=0.5 F=1N": "v = 0.5, 1 N: DEM 13.0 mm, model 15.0 mm (+14.8 %): "
                              "yield_exponent at its bound 0.02 (M_y(0.5) wants M_y(1))",
     "stiffness v=0.25": "v = 0.25: DEM 445 +- 384 N/m (bimodal over packings: 36-838), "
                         "model 631 N/m (+41.7 %)",
     "deflection v=1 F=0.75N": "jammed 0.75 N (held out): DEM 3.03 mm, model 0.89 mm "
-                              "(-70.6 %): the DEM's slip begins below 0.75 N",
+                              "(-70.7 %): the DEM's slip begins below 0.75 N",
 }
 
 
