@@ -935,11 +935,14 @@ def dem_points(rows: Mapping[str, list[dict]], seed: int = 0) -> list[DataPoint]
 
 # ====================================================================== calibration run
 def _commit() -> tuple[str | None, bool | None]:
+    """The repository's HEAD and whether its code (jamgym, envs, agents; not the shipped
+    data) differs from it; (None, None) outside a git checkout."""
     try:
         sha = subprocess.run(["git", "-C", str(_REPO), "rev-parse", "HEAD"],
                              capture_output=True, text=True, timeout=10, check=True)
         dirty = subprocess.run(["git", "-C", str(_REPO), "status", "--porcelain",
-                                "--untracked-files=no"], capture_output=True, text=True,
+                                "--untracked-files=no", "--", "jamgym", "envs", "agents",
+                                ":!jamgym/data"], capture_output=True, text=True,
                                timeout=10, check=True)
     except (OSError, subprocess.SubprocessError):
         return None, None
