@@ -701,7 +701,9 @@ def _run(args: argparse.Namespace) -> int:
 def physics_label(env_kwargs: dict[str, Any]) -> str:
     """What the env arguments simulate: the DEM, or the reduced-order segment."""
     if env_kwargs.get("model") == "reduced":
-        return "reduced-order segment (uncalibrated placeholders)"
+        calibrated = "config" not in env_kwargs  # the registered config: calibrated
+        return "reduced-order segment (" + ("calibrated on the DEM default, docs/reduced.md"
+                                            if calibrated else "uncalibrated placeholders") + ")"
     return "DEM"
 
 

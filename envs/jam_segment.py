@@ -6,6 +6,7 @@ See :class:`JamSegmentEnv` for the specification (spaces, reward, episode, argum
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import fields
 from typing import Any
@@ -23,7 +24,8 @@ from . import shipped
 __all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH", "V1_KWARGS", "MODELS"]
 
 #: the physics an env can run (its ``model`` argument): the DEM :class:`jamgym.Segment`, or
-#: the reduced-order :class:`jamgym.ReducedSegment` (planar only, uncalibrated placeholders)
+#: the reduced-order :class:`jamgym.ReducedSegment` (planar only; calibrated on the DEM
+#: default, docs/reduced.md)
 MODELS = ("dem", "reduced")
 
 #: ``ReducedConfig`` fields that ``reduced_params`` may not change: they fix the
@@ -273,10 +275,14 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     zeroed). ``render`` draws its centreline and a sleeve band of ``config.outer_radius``.
 
     The reduced model's sleeve law (stiffness, yield moment, hardening, shortening and
-    damping against the vacuum) holds **uncalibrated placeholders** of the right order:
-    it is not fitted to the DEM, and its agreement with the DEM is neither measured nor
-    claimed (calibration is a later step of issue 21). Use it for fast experiments, and
-    evaluate on the DEM.
+    damping against the vacuum) is the one **calibrated on the DEM default**
+    (``jamgym/data/reduced_2d.json``, ``jamgym calibrate``, docs/reduced.md) when
+    ``config`` is ``SegmentConfig()`` (the registered envs), and otherwise
+    ``ReducedConfig.from_segment``'s uncalibrated placeholders (with a warning). The
+    calibration fits static and quasi-static DEM protocols on a freshly jammed segment;
+    the env's jam-after-a-vented-settle is measured 5-10x softer in the DEM, and the
+    episode-level agreement with the DEM env is not measured yet (issue 21). Use it for
+    fast experiments, and evaluate on the DEM.
 
     ## Version History
 
@@ -630,8 +636,11 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     @staticmethod
     def _reduced_config(cfg: SegmentConfig, params: Mapping[str, Any] | None
                         ) -> ReducedConfig:
-        """``ReducedConfig.from_segment(cfg)`` with ``params`` (ReducedConfig fields) changed;
-        the moving mass estimated from ``cfg`` (:func:`jamgym.reduced.estimate_segment_mass`:
+        """The reduced model of ``cfg`` with ``params`` (ReducedConfig fields) changed: the
+        DEM-calibrated parameters (:func:`jamgym.calibrate.calibrated_config`, shipped) when
+        ``cfg`` is the config they were calibrated on (``SegmentConfig()``), otherwise
+        ``ReducedConfig.from_segment(cfg)``'s uncalibrated placeholders, with a warning; the
+        moving mass estimated from ``cfg`` (:func:`jamgym.reduced.estimate_segment_mass`:
         no DEM segment is built)."""
         if cfg.dim != 2:
             raise ValueError(f"model='reduced' is planar only (config.dim={cfg.dim}): use "
@@ -646,11 +655,37 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         if fixed:
             raise ValueError(f"reduced_params may not set {fixed}: they follow config (the "
                              "observation's size and frame)")
+        from jamgym.calibrate import calibrated_config
+
+        try:
+            base = calibrated_config(2, segment_config=cfg)
+        except ValueError as why:  # another config: no calibration for it
+            base = None
+            warnings.warn(f"model='reduced': {why}; the reduced model uses its uncalibrated "
+                          "placeholders (ReducedConfig.from_segment)", stacklevel=3)
         mass = params.pop("mass", "estimate")
         try:
+            if base is not None:
+                if mass != "estimate":
+                    params["mass"] = mass
+                return base.with_(**params) if params else base
             return ReducedConfig.from_segment(cfg, mass=mass, **params)
         except (TypeError, ValueError) as err:
             raise type(err)(f"reduced_params: {err}") from None
+
+    @property
+    def reduced_calibrated(self) -> bool:
+        """Whether a ``model="reduced"`` env runs the DEM-calibrated parameters (False: the
+        placeholders of a config that has no calibration; also False for the DEM)."""
+        if self.reduced_config is None:
+            return False
+        from jamgym.calibrate import calibrated_config
+
+        try:
+            calibrated_config(2, segment_config=self.config)
+        except ValueError:
+            return False
+        return True
 
     def _physics_steps(self) -> int:
         """Time steps the segment has taken (for the errors' ``step``)."""

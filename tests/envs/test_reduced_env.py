@@ -5,7 +5,7 @@ env for the module, built from its shipped start state); the reduced episodes ru
 truncation with finite rewards, pickling, deep copies and ``get_state``/``set_state``
 continue bit for bit, the native vector env equals single envs, bad arguments are refused
 clearly, and ``jamgym evaluate --physics reduced`` runs. The reduced model's parameters are
-uncalibrated placeholders: nothing here compares its physics with the DEM's.
+calibrated on the DEM default (docs/reduced.md); nothing here compares its episodes with the DEM's.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from envs import jam_segment
 from envs.jam_segment import MODELS, JamSegmentEnv
 from envs.vector import JamSegmentVectorEnv
 from jamgym import ReducedSegment, Segment, SegmentConfig
+from jamgym.calibrate import calibrated_config
 from jamgym.reduced import estimate_segment_mass
 
 #: short reduced episodes: a payload and a lateral load hung at step 2 (of 8) by OPTIONS
@@ -95,7 +96,11 @@ def test_the_reduced_env_builds_no_dem_segment_and_settles_its_own_start():
     rc = e.reduced_config
     cfg = SegmentConfig()
     assert (rc.length, rc.n_nodes, rc.axis, rc.dt) == (cfg.length, cfg.n_core, cfg.axis, 1e-3)
-    assert rc.mass == pytest.approx(estimate_segment_mass(cfg), rel=1e-12)
+    # the registered config runs the DEM-calibrated parameters (their mass is the built
+    # DEM segment's moving mass, which the config-only estimate matches within 1 %)
+    assert e.reduced_calibrated
+    assert rc == calibrated_config(2, segment_config=cfg)
+    assert rc.mass == pytest.approx(estimate_segment_mass(cfg), rel=1e-2)
     assert e._n_sub == 20 and e._period == pytest.approx(0.02, rel=1e-12)
     start = e._start_state
     assert not start["v"].any() and start["vacuum"] == 0.0 and start["payload"] == 0.0
@@ -330,7 +335,7 @@ def test_evaluate_command_runs_a_baseline_on_the_reduced_physics(tmp_path, capsy
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "JamSegment-v1: 1 episodes per agent" in printed
-    assert "physics: reduced-order segment (uncalibrated placeholders)" in printed
+    assert "physics: reduced-order segment (calibrated on the DEM default" in printed
     res = json.loads((out / "results.json").read_text())["bang-bang"]
     assert res["physics"] == "reduced" and res["env_kwargs"]["model"] == "reduced"
     assert res["episodes"] == 1 and math.isfinite(res["mean_return"])
