@@ -29,7 +29,7 @@ demo: install
 test: install-test
 	$(PY) -m pytest -q -n auto --dist loadfile --durations=20
 
-# the whole suite with the extra cases marked `long` (about 6 more CPU minutes)
+# the whole suite with the extra cases marked `long` (about 10 more CPU minutes)
 test-long: install-test
 	JAMGYM_LONG_TESTS=1 $(PY) -m pytest -q -n auto --dist loadfile --durations=20
 

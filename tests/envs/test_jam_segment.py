@@ -338,6 +338,7 @@ def test_bend_jam_relax_beats_never_jam_and_jam_first_default(record_property):
     assert np.ptp(jam) < 0.1 * np.ptp(base) and np.ptp(first) < 0.1 * np.ptp(base), rows
 
 
+@pytest.mark.long  # make test-long (89 CPU s); the default-gravity case above always runs
 def test_bend_jam_relax_beats_never_jam_and_jam_first_without_gravity(record_property):
     """Without gravity the beads stay spread over the sleeve, and jamming locks the bend
     (the tip holds still after the tendon is released, with or without the payload, which

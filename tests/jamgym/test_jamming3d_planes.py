@@ -25,6 +25,7 @@ TENSION = 2.0  # N: bends the vented hanging 3D segment's tip ~25-37 mm
 PLANES = (0.0, pytest.param(135.0, marks=pytest.mark.long))
 
 
+@pytest.mark.long  # make test-long (135 CPU s): test_jamming3d.py covers the plane of n1
 def test_3d_jamming_stiffens_an_oblique_plane(record_property):
     cfg = SegmentConfig(dim=3, bend_direction=math.radians(135.0))
     res = {v: tip_stiffness(cfg, v, seed=1) for v in (0.0, 1.0)}

@@ -587,14 +587,19 @@ def test_frictional_jamming_point_mu_03(frictional_runs):
 
 
 @pytest.mark.slow
-def test_frictional_protocol_hertz_mindlin(frictional_runs):
+def test_frictional_protocol_hertz_mindlin():
     # Agnolin & Roux's contact law: Hertz-Mindlin, k_t / k_n = 0.82 (nu = 0.3). The jamming
     # point does not depend on the contact law: without friction the protocol finds
-    # O'Hern's 0.639 (measured 0.6383, seed 0), and with mu = 0.3 the Hookean value within
-    # 0.01 (0.5854 against 0.5883, seed 0).
+    # O'Hern's 0.639 (measured 0.6383, seed 0)
     hz0 = frictional_jamming_point(N_FRICT, friction=0.0, seed=0, contact_model="hertz")
     assert abs(hz0.phi_j - 0.639) < 0.005 and abs(hz0.z_j - 6.0) < 0.15
     assert hz0.contact_model == "hertz" and hz0.q6 < 0.1
+
+
+@pytest.mark.slow
+@pytest.mark.long
+def test_frictional_protocol_hertz_mindlin_with_friction(frictional_runs):
+    # ... and with mu = 0.3 the Hookean value within 0.01 (0.5854 against 0.5883, seed 0)
     hz = frictional_jamming_point(N_FRICT, friction=0.3, seed=0, contact_model="hertz")
     assert abs(hz.phi_j - frictional_runs[0.3][0].phi_j) < 0.01
     assert 4.2 < hz.z_j < 4.8 and hz.q6 < 0.1
