@@ -552,12 +552,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             seg = self.segment
             rate = seg.world.damping_rate
             seg.world.damping_rate = self._settle_damping
-            seg.run(self.settle_time)
-            for _ in range(self.conditioning_cycles):  # jam fully, vent, settle again
-                seg.set_vacuum(1.0)
-                seg.run(CONDITIONING_JAM_TIME * self.time_scale)
-                seg.set_vacuum(0.0)
-                seg.run(self.settle_time)
+            self._settle_and_condition(seg)
             seg.world.damping_rate = rate
             n = seg.world.n
             seg.world.set_velocities(np.arange(n), np.zeros((n, seg.dim)))
@@ -567,6 +562,17 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             _START_CACHE[self._segment_key] = state
         return state
 
+    def _settle_and_condition(self, seg: Segment | ReducedSegment) -> None:
+        """The start's protocol after the build: ``settle_time`` vented, then
+        ``conditioning_cycles`` vacuum cycles (full vacuum for ``CONDITIONING_JAM_TIME``,
+        vented for ``settle_time``)."""
+        seg.run(self.settle_time)
+        for _ in range(self.conditioning_cycles):  # jam fully, vent, settle again
+            seg.set_vacuum(1.0)
+            seg.run(CONDITIONING_JAM_TIME * self.time_scale)
+            seg.set_vacuum(0.0)
+            seg.run(self.settle_time)
+
     def _settled_reduced_state(self) -> dict:
         """:meth:`_settled_state` of the reduced segment: the same protocol (vented,
         unloaded, ``settle_time`` at the settling damping rate, ``conditioning_cycles``
@@ -575,12 +581,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         seg = self.segment
         settling = ReducedSegment(seg.config.with_(damping_rate=self._settle_damping),
                                   seed=self.segment_seed)
-        settling.run(self.settle_time)
-        for _ in range(self.conditioning_cycles):  # jam fully, vent, settle again
-            settling.set_vacuum(1.0)
-            settling.run(CONDITIONING_JAM_TIME * self.time_scale)
-            settling.set_vacuum(0.0)
-            settling.run(self.settle_time)
+        self._settle_and_condition(settling)
         state = settling.get_state()
         state["v"] = np.zeros_like(state["v"])
         state["config"] = seg.config

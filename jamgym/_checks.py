@@ -95,3 +95,20 @@ def as_vector(name: str, value, dim: int) -> np.ndarray:
     if not np.isfinite(a).all():
         raise ValueError(f"{name}={a.tolist()} has a non-finite component")
     return a
+
+
+def check_same_config(theirs, mine) -> None:
+    """Raise ``ValueError`` naming every field in which the dataclass config ``theirs`` (a
+    state's ``"config"``) differs from ``mine``, or that it is another type."""
+    if theirs == mine:
+        return
+    from dataclasses import fields
+
+    if isinstance(theirs, type(mine)):
+        diff = [f"{f.name}={getattr(theirs, f.name)!r} (this segment: "
+                f"{getattr(mine, f.name)!r})" for f in fields(mine)
+                if getattr(theirs, f.name) != getattr(mine, f.name)]
+    else:
+        diff = [f"a {type(theirs).__name__}, not a {type(mine).__name__}"]
+    raise ValueError("state['config'] is another segment's configuration: " + ", ".join(diff))
+

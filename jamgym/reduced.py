@@ -46,12 +46,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._checks import as_vector, check_choice, check_int, check_real
+from ._checks import as_vector, check_choice, check_int, check_real, check_same_config
 from .kernels import reduced as _rk
 from .world import SimulationError
 
@@ -587,16 +587,7 @@ class ReducedSegment:
         missing = [k for k in self._KEYS if k not in state]
         if missing:
             raise ValueError(f"state lacks {missing}: not a ReducedSegment.get_state()")
-        if state["config"] != self.config:
-            theirs, mine = state["config"], self.config
-            if isinstance(theirs, ReducedConfig):
-                diff = [f"{f.name}={getattr(theirs, f.name)!r} (this segment: "
-                        f"{getattr(mine, f.name)!r})" for f in fields(mine)
-                        if getattr(theirs, f.name) != getattr(mine, f.name)]
-            else:
-                diff = [f"a {type(theirs).__name__}, not a ReducedConfig"]
-            raise ValueError("state['config'] is another segment's configuration: "
-                             + ", ".join(diff))
+        check_same_config(state["config"], self.config)
         n = self.config.n_nodes
         for key, shape in (("x", (n, 2)), ("v", (n, 2)), ("kappa_p", (n - 1,)),
                            ("q", (n - 1,))):

@@ -36,12 +36,19 @@ length). Gravity acts with the true masses even when ``mass_scaling`` inflates i
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from . import detmath as _dm
-from ._checks import as_vector, check_bool, check_choice, check_int, check_real
+from ._checks import (
+    as_vector,
+    check_bool,
+    check_choice,
+    check_int,
+    check_real,
+    check_same_config,
+)
 from .config import ContactModel
 from .world import World
 
@@ -1264,16 +1271,7 @@ class Segment:
         missing = [k for k in keys if k not in state]
         if missing:
             raise ValueError(f"state lacks {missing}: not a Segment.get_state() of this jamgym")
-        if state["config"] != self.config:
-            theirs, mine = state["config"], self.config
-            if isinstance(theirs, SegmentConfig):
-                diff = [f"{f.name}={getattr(theirs, f.name)!r} (this segment: "
-                        f"{getattr(mine, f.name)!r})" for f in fields(mine)
-                        if getattr(theirs, f.name) != getattr(mine, f.name)]
-            else:
-                diff = [f"a {type(theirs).__name__}, not a SegmentConfig"]
-            raise ValueError("state['config'] is another segment's configuration: "
-                             + ", ".join(diff))
+        check_same_config(state["config"], self.config)
         if state["seed"] != self.seed:
             raise ValueError(f"state['seed']={state['seed']!r} (packing seed) does not match "
                              f"this segment's seed={self.seed}")
