@@ -16,7 +16,8 @@ each, and the ratio reduced / DEM.
 (``gymnasium.make_vec``), timed over ``--vector-steps`` steps at 1 and at
 ``--vector-threads`` threads (all envs' steps per s).
 
-The reduced env runs its own parameters (calibrated on the DEM default for the registered config); this measures speed only.
+The reduced env runs its own parameters (calibrated on the DEM default for the registered
+config); this measures speed only.
 
 usage:
     python benchmarks/reduced_env.py
@@ -114,7 +115,8 @@ def main(argv: list[str] | None = None) -> dict:
         "ratio_reduced_over_dem": best["reduced"]["steps_per_s"] / best["dem"]["steps_per_s"],
         "ratio_reduced_over_dem_cpu": best_cpu["reduced"] / best_cpu["dem"],
         "runs": runs,
-        "note": "model=\"reduced\" with the env's parameters (calibrated on the DEM default for the registered config): speed only",
+        "note": "model='reduced' with the env's parameters (calibrated on the DEM default "
+                "for the registered config): speed only",
         "machine": {"python": platform.python_version(), "numba": numba.__version__,
                     "cpu_count": os.cpu_count(), "processor": platform.processor()},
     }
