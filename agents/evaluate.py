@@ -701,7 +701,12 @@ def _run(args: argparse.Namespace) -> int:
 def physics_label(env_kwargs: dict[str, Any]) -> str:
     """What the env arguments simulate: the DEM, or the reduced-order segment."""
     if env_kwargs.get("model") == "reduced":
-        calibrated = "config" not in env_kwargs  # the registered config: calibrated
+        from agents.train import _make_env_kwargs
+        from envs.jam_segment import is_calibrated
+        from jamgym import SegmentConfig
+
+        calibrated = is_calibrated(_make_env_kwargs(env_kwargs).get("config")
+                                   or SegmentConfig())
         return "reduced-order segment (" + ("calibrated on the DEM default, docs/reduced.md"
                                             if calibrated else "uncalibrated placeholders") + ")"
     return "DEM"

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import shutil
 import subprocess
 import sys
@@ -51,17 +50,11 @@ def _git_commit(cwd: Path) -> str:
 
 
 def _machine() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    from envs.shipped import machine
     from jamgym.kernels import cpu_target_mode
 
-    return f"{model} (Numba target: {cpu_target_mode})"
+    m = machine()
+    return f"{m['cpu'] or m['arch']} (Numba target: {cpu_target_mode})"
 
 
 def first_action(model_dir: str | Path, seed: int = FINGERPRINT_SEED) -> np.ndarray:

@@ -82,6 +82,18 @@ def _check_range(name: str, value, lo: float, hi: float | None) -> tuple[float, 
     return (a, b)
 
 
+def is_calibrated(config: SegmentConfig) -> bool:
+    """Whether ``model="reduced"`` has DEM-calibrated parameters for ``config``
+    (:func:`jamgym.calibrate.calibrated_config`; today only ``SegmentConfig()``)."""
+    from jamgym.calibrate import calibrated_config
+
+    try:
+        calibrated_config(2, segment_config=config)
+    except ValueError:
+        return False
+    return True
+
+
 class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     """Shape holding with a planar granular-jamming segment.
 
@@ -678,15 +690,7 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     def reduced_calibrated(self) -> bool:
         """Whether a ``model="reduced"`` env runs the DEM-calibrated parameters (False: the
         placeholders of a config that has no calibration; also False for the DEM)."""
-        if self.reduced_config is None:
-            return False
-        from jamgym.calibrate import calibrated_config
-
-        try:
-            calibrated_config(2, segment_config=self.config)
-        except ValueError:
-            return False
-        return True
+        return self.reduced_config is not None and is_calibrated(self.config)
 
     def _physics_steps(self) -> int:
         """Time steps the segment has taken (for the errors' ``step``)."""
