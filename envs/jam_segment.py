@@ -286,15 +286,19 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
     (``settle_time`` of damped settling, ``conditioning_cycles`` vacuum cycles, velocities
     zeroed). ``render`` draws its centreline and a sleeve band of ``config.outer_radius``.
 
-    The reduced model's sleeve law (stiffness, yield moment, hardening, shortening and
-    damping against the vacuum) is the one **calibrated on the DEM default**
-    (``jamgym/data/reduced_2d.json``, ``jamgym calibrate``, docs/reduced.md) when
-    ``config`` is ``SegmentConfig()`` (the registered envs), and otherwise
-    ``ReducedConfig.from_segment``'s uncalibrated placeholders (with a warning). The
-    calibration fits static and quasi-static DEM protocols on a freshly jammed segment;
-    the env's jam-after-a-vented-settle is measured 5-10x softer in the DEM, and the
-    episode-level agreement with the DEM env is not measured yet (issue 21). Use it for
-    fast experiments, and evaluate on the DEM.
+    The reduced model's parameters for ``config = SegmentConfig()`` (the registered envs)
+    come in two layers: the static calibration on a freshly jammed DEM segment
+    (``jamgym/data/reduced_2d.json``, ``jamgym calibrate``), and over it the **env-path
+    fit** (``envs/data/reduced_env_2d.json``, :mod:`envs.fidelity`): the sleeve law,
+    shortening, compaction and damping refitted to 20 DEM episodes of ``JamSegment-v1``
+    under random piecewise-constant actions and to the vented static shapes, because the
+    DEM's jammed sleeve after the env's vented settle is several times softer than a
+    freshly jammed one. ``reduced_params`` go over both. Measured on 20 other DEM
+    episodes: the centreline stays 0.02-0.05 L from the DEM's (median of the time
+    averages 0.038 L) and the returns differ by a median 10 %; the baseline controllers
+    rank the same (Spearman 0.9) but their returns differ by up to 5 (docs/reduced.md).
+    Other configs get ``ReducedConfig.from_segment``'s uncalibrated placeholders (with a
+    warning). Use it for fast experiments, and evaluate on the DEM.
 
     ## Version History
 
@@ -677,6 +681,10 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
             warnings.warn(f"model='reduced': {why}; the reduced model uses its uncalibrated "
                           "placeholders (ReducedConfig.from_segment)", stacklevel=3)
         mass = params.pop("mass", "estimate")
+        if base is not None:  # the env-path fit over the static calibration
+            from .fidelity import env_params
+
+            params = {**env_params(), **params}
         try:
             if base is not None:
                 if mass != "estimate":

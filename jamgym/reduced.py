@@ -75,6 +75,9 @@ class ReducedConfig:
         mass: total moving mass of core, sleeve and membrane, kg, lumped on the nodes
             (``mass / (n_nodes - 1)`` each, half at the two ends; the base node's half
             rests on the clamp).
+        added_mass: inertial mass without weight, kg, lumped like ``mass`` (0: none): a
+            fitted effective inertia (the DEM's first vented mode rings slower than a chain
+            of its mass and static stiffness would); it neither hangs nor sags.
         axis: unit vector from base to tip (default down, (0, -1)).
         tendon_offset: distance of the tendon anchor from the base node along the left
             normal of the axis, m (the DEM's default: the outer radius, 16.2 mm).
@@ -102,6 +105,10 @@ class ReducedConfig:
         shortening_time: time constant of the shortening's lag behind the vacuum, s (0:
             instant). The vacuum itself follows :meth:`ReducedSegment.set_vacuum` at once,
             like :meth:`jamgym.Segment.set_vacuum` (the envs model the pneumatic lag).
+        compaction: fraction of the largest shortening strain so far that stays after
+            the vacuum is released, in [0, 1] (0: none): the sleeve compacts under its
+            first jam and does not spring back (the DEM's vented start after one vacuum
+            cycle is shorter than a fresh one).
 
     Damping
         damping_rate: mass-proportional damping rate, 1/s (force ``-rate m v``).
@@ -124,6 +131,7 @@ class ReducedConfig:
     core_EI: float = 1.0e6 * 0.25 * math.pi * 5e-3**4
     core_EA: float = 1.0e6 * math.pi * 5e-3**2
     mass: float = 0.111
+    added_mass: float = 0.0
     axis: tuple[float, float] = (0.0, -1.0)
     tendon_offset: float = 0.0162
 
@@ -139,6 +147,7 @@ class ReducedConfig:
     shortening_jammed: float = 0.01
     shortening_exponent: float = 1.0
     shortening_time: float = 0.02
+    compaction: float = 0.0
 
     damping_rate: float = 1.0
     bending_retardation: float = 2e-3
@@ -157,6 +166,7 @@ class ReducedConfig:
         check_real(c + "core_EI", self.core_EI, 0.0, None)
         check_real(c + "core_EA", self.core_EA, 0.0, None, lo_open=True)
         check_real(c + "mass", self.mass, 0.0, None, lo_open=True)
+        check_real(c + "added_mass", self.added_mass, 0.0, None)
         ax = np.asarray(self.axis, dtype=float)
         if ax.shape != (2,) or not np.isfinite(ax).all() or float(np.hypot(*ax)) == 0.0:
             raise ValueError(f"{c}axis={self.axis!r} must be a non-zero finite 2-vector")
@@ -175,6 +185,7 @@ class ReducedConfig:
         check_real(c + "shortening_exponent", self.shortening_exponent, 0.0, None,
                    lo_open=True)
         check_real(c + "shortening_time", self.shortening_time, 0.0, None)
+        check_real(c + "compaction", self.compaction, 0.0, 1.0)
         check_real(c + "damping_rate", self.damping_rate, 0.0, None)
         check_real(c + "bending_retardation", self.bending_retardation, 0.0, None)
         check_real(c + "axial_retardation", self.axial_retardation, 0.0, None)
@@ -341,7 +352,7 @@ class ReducedSegment:
         self._v = np.zeros((n, 2))
         self._kp = np.zeros(n - 1)
         self._q = np.zeros(n - 1)
-        self._st = np.zeros(1)  # axial shortening strain
+        self._st = np.zeros(2)  # axial shortening strain, its largest value so far
         m = np.full(n, cfg.mass / (n - 1))
         m[0] *= 0.5
         m[-1] *= 0.5
@@ -372,6 +383,8 @@ class ReducedSegment:
         p[_rk.P_TOL] = cfg.newton_tol * cfg.length
         p[_rk.P_VMAX] = self.MAX_SPEED
         p[_rk.P_MAXIT] = cfg.max_newton
+        p[_rk.P_COMPACT] = cfg.compaction
+        p[_rk.P_ADDED] = cfg.added_mass / (n - 1)
         self._apply()
 
     # ------------------------------------------------------------------ parameters
@@ -568,13 +581,14 @@ class ReducedSegment:
         return e
 
     # ------------------------------------------------------------------ state
-    _KEYS = ("x", "v", "kappa_p", "q", "shortening", "steps", "vacuum", "tip_force",
-             "payload", "tendon", "config")
+    _KEYS = ("x", "v", "kappa_p", "q", "shortening", "peak_shortening", "steps", "vacuum",
+             "tip_force", "payload", "tendon", "config")
 
     def get_state(self) -> dict:
         """Full state (restoring it continues the same trajectory bit for bit)."""
         return {"x": self._x.copy(), "v": self._v.copy(), "kappa_p": self._kp.copy(),
-                "q": self._q.copy(), "shortening": float(self._st[0]), "steps": self._steps,
+                "q": self._q.copy(), "shortening": float(self._st[0]),
+                "peak_shortening": float(self._st[1]), "steps": self._steps,
                 "vacuum": self._vacuum, "tip_force": self._tip_force.copy(),
                 "payload": self._payload, "tendon": self._tension, "config": self.config}
 
@@ -598,6 +612,7 @@ class ReducedSegment:
         if not np.array_equal(np.asarray(state["x"])[0], self._x[0]):
             raise ValueError("state['x'][0] moves the clamped base node")
         check_real("state['shortening']", state["shortening"], -0.5, 0.5)
+        check_real("state['peak_shortening']", state["peak_shortening"], -0.5, 0.5)
         check_int("state['steps']", state["steps"], 0, None)
         check_real("state['vacuum']", state["vacuum"], 0.0, 1.0)
         check_real("state['payload']", state["payload"], 0.0, None)
@@ -613,6 +628,7 @@ class ReducedSegment:
         self._kp[:] = state["kappa_p"]
         self._q[:] = state["q"]
         self._st[0] = state["shortening"]
+        self._st[1] = state["peak_shortening"]
         self._steps = int(state["steps"])
         self._vacuum = float(state["vacuum"])
         self._tip_force = np.array(state["tip_force"], dtype=float)

@@ -28,9 +28,11 @@ updated at the end-of-step curvature. Dashpots use ``(kappa(x1) - kappa(x0)) / h
 ``(l(x1) - l(x0)) / h``. A step whose Newton solve fails is retried as up to
 ``2^MAX_SPLIT`` sub-steps.
 
-Arrays: ``x``, ``v`` (N, 2) m, m/s; ``kp``, ``q`` (N-1,) 1/m; ``st`` (1,): the axial
-shortening strain; ``mass`` (N,) kg (the payload included); ``lbar`` (N-1,) m;
-``par`` the float64 parameter vector (``P_*`` columns).
+Arrays: ``x``, ``v`` (N, 2) m, m/s; ``kp``, ``q`` (N-1,) 1/m; ``st`` (2,): the axial
+shortening strain and the largest shortening strain so far (the compaction memory: the
+strain relaxes toward ``max(eps(v), compaction * largest)``); ``mass`` (N,) kg (the payload
+included; the added mass ``par[P_ADDED]`` per node, half at the tip, is inertial only);
+``lbar`` (N-1,) m; ``par`` the float64 parameter vector (``P_*`` columns).
 """
 
 from __future__ import annotations
@@ -42,8 +44,8 @@ from numba import njit, prange
 
 (P_DT, P_THETA, P_EIC, P_EIS, P_H, P_MY, P_KAX, P_DX, P_TAUB, P_TAUA, P_ALPHA, P_GX, P_GY,
  P_FX, P_FY, P_T, P_AX, P_AY, P_CX, P_CY, P_RELAX, P_EPS, P_EPSRATE, P_TOL, P_VMAX,
- P_MAXIT) = range(26)
-N_PAR = 26
+ P_MAXIT, P_COMPACT, P_ADDED) = range(28)
+N_PAR = 28
 
 OK, NONFINITE, NO_CONVERGENCE = 0, 1, 2
 BW = 5  # half bandwidth of the Jacobian in coordinates (a hinge couples 3 nodes)
@@ -150,15 +152,16 @@ def _assemble(par, h, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A
         for d in range(2):
             xt[j, d] = x0[j, d] + th * dX[j, d]
             x1[j, d] = x0[j, d] + dX[j, d]
-    # inertia, mass damping, gravity
+    # inertia (with the added mass: inertial, weightless), mass damping, gravity
     for j in range(1, nn):
         m = mass[j]
+        mi = m + (par[P_ADDED] if j < nn - 1 else 0.5 * par[P_ADDED])
         for d in range(2):
             r = 2 * (j - 1) + d
             g = par[P_GX] if d == 0 else par[P_GY]
-            R[r] = m * (dX[j, d] - h * v0[j, d]) / (h * h) \
+            R[r] = mi * (dX[j, d] - h * v0[j, d]) / (h * h) \
                 + th * (alpha * m * dX[j, d] / h - m * g)
-            A[r, BW] += m / (h * h) + th * alpha * m / h
+            A[r, BW] += mi / (h * h) + th * alpha * m / h
     # tip force
     R[2 * (nn - 2)] -= th * par[P_FX]
     R[2 * (nn - 2) + 1] -= th * par[P_FY]
@@ -320,6 +323,10 @@ def theta_step(h, par, mass, lbar, x, v, kp, q, st, dX, trial, xt, x1, A, R, rhs
     relax = par[P_RELAX]
     decay = math.exp(-relax * h)
     eps_target = par[P_EPS]
+    # compaction: a fraction of the largest shortening so far stays after venting
+    kept = par[P_COMPACT] * st[1]
+    if kept > eps_target:
+        eps_target = kept
     # shortening lag and fading hardening memory (exact exponentials over the step)
     eps_state = eps_target + (st[0] - eps_target) * math.exp(-par[P_EPSRATE] * h)
     L0 = par[P_DX] * (1.0 - eps_state)
@@ -386,6 +393,8 @@ def theta_step(h, par, mass, lbar, x, v, kp, q, st, dX, trial, xt, x1, A, R, rhs
             if not (abs(vn) <= vmax and math.isfinite(dX[j, d])):
                 return NONFINITE, j
     st[0] = eps_state
+    if eps_state > st[1]:
+        st[1] = eps_state
     for j in range(1, nn):
         for d in range(2):
             v[j, d] = (dX[j, d] / h - (1.0 - th) * v[j, d]) / th
@@ -438,6 +447,7 @@ def run_reduced(n_steps, par, mass, lbar, x, v, kp, q, st, stats):
             bkp[:] = kp
             bq[:] = q
             bst = st[0]
+            bst1 = st[1]
             for level in range(1, MAX_SPLIT + 1):
                 nsub = 1 << level
                 for _ in range(nsub):
@@ -453,6 +463,7 @@ def run_reduced(n_steps, par, mass, lbar, x, v, kp, q, st, stats):
                 kp[:] = bkp
                 q[:] = bq
                 st[0] = bst
+                st[1] = bst1
         if status != OK:
             return status, step, bad
     return OK, n_steps, -1
@@ -467,7 +478,8 @@ def reduced_energy(par, mass, lbar, x, v, kp, q, st, out):
     kin = 0.0
     grav = 0.0
     for j in range(nn):
-        kin += 0.5 * mass[j] * (v[j, 0] * v[j, 0] + v[j, 1] * v[j, 1])
+        mi = mass[j] + (par[P_ADDED] if j < nn - 1 else 0.5 * par[P_ADDED])
+        kin += 0.5 * mi * (v[j, 0] * v[j, 0] + v[j, 1] * v[j, 1])
         grav -= mass[j] * (par[P_GX] * x[j, 0] + par[P_GY] * x[j, 1])
     L0 = par[P_DX] * (1.0 - st[0])
     ax = 0.0

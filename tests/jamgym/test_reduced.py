@@ -75,20 +75,23 @@ def test_static_tip_deflection_matches_euler_bernoulli():
     np.testing.assert_allclose(cfg.core_EI * seg.curvature(), F * arm, rtol=1e-5)
 
 
-def test_first_natural_frequency_matches_euler_bernoulli():
+@pytest.mark.parametrize("added", [0.0, 1.0])
+def test_first_natural_frequency_matches_euler_bernoulli(added):
     """(2) Free vibration of the bare cantilever (implicit midpoint, no damping, dt = 1 ms):
     f1 within 3 % of 1.875^2 / (2 pi) sqrt(EI / (m L^3)) with m the lumped core mass
-    (measured: 1.8956 Hz against 1.9008 Hz, -0.27 %)."""
+    (measured: 1.8956 Hz against 1.9008 Hz, -0.27 %); with an added (inertial) mass of
+    ``added`` times the mass, m + added (the static shape is the same: it has no weight)."""
     cfg = bare(dt=1e-3, integrator="midpoint")
+    cfg = cfg.with_(added_mass=added * cfg.mass)
     seg = ReducedSegment(cfg)
     # start from the static shape under a small tip force (97 % first mode)
-    stat = ReducedSegment(bare(dt=1.0))
+    stat = ReducedSegment(bare(dt=1.0, added_mass=added * cfg.mass))
     stat.set_tip_force(1e-4 * stat.normal)
     stat.step(40)
     st = seg.get_state()
     st["x"] = stat.core_positions()
     seg.set_state(st)
-    n = 6000
+    n = int(6000 * math.sqrt(1.0 + added)) + 1
     tip = np.empty(n)
     for k in range(n):
         seg.step(1)
@@ -98,7 +101,7 @@ def test_first_natural_frequency_matches_euler_bernoulli():
     idx = np.flatnonzero(s[1:] != s[:-1])
     tz = t[idx] - tip[idx] * cfg.dt / (tip[idx + 1] - tip[idx])  # linear interpolation
     f = 0.5 * (len(tz) - 1) / (tz[-1] - tz[0])
-    m = cfg.mass
+    m = cfg.mass + cfg.added_mass
     f_eb = 1.8751**2 / (2 * math.pi) * math.sqrt(cfg.core_EI / (m * cfg.length**3))
     assert len(tz) >= 20
     assert abs(f / f_eb - 1.0) < 0.03, f"f1 = {f:.5g} Hz, Euler-Bernoulli {f_eb:.5g} Hz"
@@ -235,14 +238,16 @@ def test_stable_at_control_rate_steps_at_full_vacuum(dt):
     assert last < 0.05 * first, (first, last)
 
 
-def test_energy_is_conserved_without_damping():
+@pytest.mark.parametrize("added_mass", [0.0, 0.1])
+def test_energy_is_conserved_without_damping(added_mass):
     """(6) Implicit midpoint, no damping, jammed and below yield, gravity on: the tip force
     is applied to the straight segment at rest and the segment swings about the loaded
     shape for 50 first periods (12 s, dt = 1e-3 s); the total energy (kinetic, axial,
     bending, gravity, load) stays within 1e-5 of the swing's largest kinetic energy
     (measured: 6e-7 at dt = 1e-3 s; 5e-5 at dt = 1e-2 s)."""
     cfg = ReducedConfig(dt=1e-3, integrator="midpoint", damping_rate=0.0,
-                        bending_retardation=0.0, axial_retardation=0.0, shortening_jammed=0.0)
+                        bending_retardation=0.0, axial_retardation=0.0, shortening_jammed=0.0,
+                        added_mass=added_mass)
     seg = ReducedSegment(cfg)
     seg.set_vacuum(1.0)
     seg.set_tip_force(0.012 * seg.normal)  # swings to twice the static moment: below yield
@@ -270,6 +275,32 @@ def test_shortening_follows_the_vacuum_with_its_lag():
     assert seg.tip_position() @ seg.frame[0] == pytest.approx(cfg.length * (1 - 0.02),
                                                               rel=1e-6)
 
+
+
+@pytest.mark.parametrize("compaction", [0.0, 0.4])
+def test_compaction_keeps_its_fraction_of_the_peak_shortening(compaction):
+    """Jam to full vacuum (strain s), half vacuum, then vent: the strain relaxes to
+    ``compaction * s`` (the largest so far), not to the half-vacuum value, and a vented
+    tip sits at ``L (1 - compaction s)``; the memory survives get_state/set_state."""
+    s = 0.02
+    cfg = ReducedConfig(gravity=NO_G, shortening_jammed=s, shortening_exponent=1.0,
+                        shortening_time=0.02, compaction=compaction, dt=1e-3)
+    seg = ReducedSegment(cfg)
+    seg.set_vacuum(1.0)
+    seg.run(0.5)
+    assert seg.shortening == pytest.approx(s, rel=1e-9)
+    seg.set_vacuum(0.5)
+    seg.run(0.5)
+    assert seg.shortening == pytest.approx(max(0.5 * s, compaction * s), rel=1e-9)
+    twin = ReducedSegment(cfg)
+    twin.set_state(seg.get_state())
+    for g in (seg, twin):
+        g.set_vacuum(0.0)
+        g.run(1.0)
+    assert seg.shortening == pytest.approx(compaction * s, abs=1e-12)
+    assert twin.shortening == seg.shortening
+    assert seg.tip_position() @ seg.frame[0] == pytest.approx(
+        cfg.length * (1 - compaction * s), rel=1e-5)
 
 def test_tendon_bends_toward_its_anchor():
     seg = ReducedSegment(ReducedConfig(gravity=NO_G, dt=0.5))
@@ -380,9 +411,11 @@ def test_damping_ratio_of_the_first_mode():
     assert zeta == pytest.approx(expected, rel=0.03), (zeta, expected)
 
 
-def test_hanging_chain_stretches_under_its_weight():
-    """Axial springs EA / dx: each edge stretches by the weight below it over k."""
-    cfg = bare(dt=1.0, gravity=(0.0, -9.81))
+@pytest.mark.parametrize("added_mass", [0.0, 0.05])
+def test_hanging_chain_stretches_under_its_weight(added_mass):
+    """Axial springs EA / dx: each edge stretches by the weight below it over k (an added
+    mass has no weight)."""
+    cfg = bare(dt=1.0, gravity=(0.0, -9.81), added_mass=added_mass)
     seg = ReducedSegment(cfg)
     seg.set_payload(0.01)
     seg.step(30)
