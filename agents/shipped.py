@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+ROOT = Path(__file__).resolve().parent.parent
+MODELS_DIR = ROOT / "models"
 META = "model.json"
 #: the files of a run that a shipped model keeps (those that exist are copied)
 RUN_FILES = ("best_model.zip", "best_vecnormalize.pkl", "best.json", "last_model.zip",
@@ -82,8 +83,10 @@ def package(run_dir: str | Path, name: str, *, result: dict[str, Any] | None = N
             overwrite: bool = False) -> Path:
     """Copy the training run ``run_dir`` to ``models_dir/name`` and write its
     ``model.json`` (``result``: the row it scored; ``evaluate_command``: how to replay
-    it; ``commit``: the code's commit when it trained, default the checkout's HEAD).
-    Refuses an existing folder unless ``overwrite``."""
+    it; ``commit``: the code's commit when it trained, default the checkout's HEAD; the
+    ``--hyperparams`` file of its command, a path in the repository, is recorded so that
+    :func:`check` compares against it too). Refuses an existing folder unless
+    ``overwrite``."""
     from agents.train import run_config
 
     run = Path(run_dir)
@@ -97,13 +100,19 @@ def package(run_dir: str | Path, name: str, *, result: dict[str, Any] | None = N
     for f in RUN_FILES:
         if (run / f).is_file():
             shutil.copy2(run / f, dest / f)
+    command = (run / "command.txt").read_text().strip() \
+        if (run / "command.txt").is_file() else None
+    words = (command or "").split()
+    hp_file = words[words.index("--hyperparams") + 1] if "--hyperparams" in words[:-1] \
+        else None
     meta = {
         "name": name,
         "env_id": cfg["env_id"],
+        "physics": cfg.get("physics", "dem"),
+        "hyperparams_file": hp_file,
         "timesteps": cfg.get("timesteps"),
         "seed": cfg.get("seed"),
-        "command": (run / "command.txt").read_text().strip()
-        if (run / "command.txt").is_file() else None,
+        "command": command,
         "code_commit": commit or _git_commit(Path(__file__).resolve().parent.parent),
         "packaged_at_commit": _git_commit(Path(__file__).resolve().parent.parent),
         "machine": _machine(),
@@ -153,17 +162,24 @@ def check(model_dir: str | Path, *, fingerprint: bool = True) -> list[str]:
                         f"{meta.get('env_id')!r}")
     if env_id not in gymnasium.registry:
         return problems + [f"env id {env_id!r} is no longer registered"]
-    now = resolve_hyperparams(env_id=env_id)
+    hp_file = meta.get("hyperparams_file")
+    source = "agents/ppo.yaml" + (f" with {hp_file}" if hp_file else "")
+    now = resolve_hyperparams(ROOT / hp_file if hp_file else None, env_id=env_id)
     trained = dict(cfg.get("hyperparams") or {})
     for key in sorted(set(now) | set(trained)):
         if key in ("n_timesteps",):  # the budget, not the algorithm
             continue
         if now.get(key) != trained.get(key):
             problems.append(f"hyperparameter {key!r}: trained with {trained.get(key)!r}, "
-                            f"agents/ppo.yaml now gives {now.get(key)!r}")
-    if cfg.get("env_kwargs"):
+                            f"{source} now gives {now.get(key)!r}")
+    physics = cfg.get("physics", "dem")
+    if physics != meta.get("physics", "dem"):
+        problems.append(f"config.yaml's physics {physics!r} is not model.json's "
+                        f"{meta.get('physics', 'dem')!r}")
+    allowed = {"model": "reduced"} if physics == "reduced" else {}
+    if dict(cfg.get("env_kwargs") or {}) != allowed:
         problems.append(f"trained with env arguments {cfg['env_kwargs']!r}: a shipped "
-                        "model must use the registered env's defaults")
+                        "model must use the registered env's defaults (and its physics)")
     env = gymnasium.make(env_id, **env_kwargs_of(d)).unwrapped
     try:
         differs = space_mismatch(policy_spaces(d), env_spaces_of(

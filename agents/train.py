@@ -558,7 +558,8 @@ def plot_learning_curve(run_dir: str | os.PathLike, out: str | os.PathLike | Non
     if cfg.is_file():
         try:
             c = _load_yaml(cfg)
-            title = f"PPO on {c['env_id']}, seed {c['seed']} ({run.name})"
+            phys = " (reduced-order physics)" if c.get("physics") == "reduced" else ""
+            title = f"PPO on {c['env_id']}{phys}, seed {c['seed']} ({run.name})"
         except Exception:  # noqa: BLE001 - the plot must not fail on a damaged config
             pass
     ax.set_title(title, fontsize=9)

@@ -337,7 +337,9 @@ def run_reduced(env_id: str, refs: dict[int, dict], reduced_params: dict | None 
     return rows
 
 
-#: ReducedConfig fields the env-path fit adjusts (the sleeve law and the damping)
+#: ReducedConfig fields the shipped env-path fit adjusts (the sleeve law, shortening,
+#: compaction, damping); ``sleeve_EA_jammed`` and ``added_mass`` can be fitted too
+#: (:data:`FIT_BOUNDS`; docs/reduced.md says why they are not shipped)
 FIT_FIELDS = ("sleeve_EI_vented", "yield_moment_vented", "hardening_ratio",
               "vent_relax_rate", "sleeve_EI_jammed", "stiffness_exponent",
               "yield_moment_jammed", "yield_exponent", "shortening_jammed",
@@ -353,7 +355,8 @@ FIT_BOUNDS = {"sleeve_EI_vented": (1e-5, 1.0), "yield_moment_vented": (1e-5, 1.0
               "yield_moment_jammed": (1e-4, 10.0), "yield_exponent": (0.02, 20.0),
               "shortening_jammed": (1e-4, 0.2), "shortening_exponent": (0.05, 20.0),
               "damping_rate": (1e-3, 100.0), "bending_retardation": (1e-7, 0.1),
-              "compaction": (1e-3, 1.0), "mass": (0.02, 1.0)}
+              "compaction": (1e-3, 1.0), "mass": (0.02, 1.0),
+              "sleeve_EA_jammed": (1.0, 1e5), "added_mass": (1e-3, 0.5)}
 
 
 def _residuals(env, refs: dict[int, dict], node_stride: int, step_stride: int,

@@ -88,6 +88,9 @@ class ReducedConfig:
             v = 0 and v = 1, N m^2; ``EI_s(v) = EI_vented + (EI_jammed - EI_vented)
             g_EI(v)`` (*placeholders* 5e-4, 2e-2).
         stiffness_exponent: exponent of ``g_EI``.
+        sleeve_EA_jammed: axial stiffness the sleeve adds to the core's at v = 1, N, scaled
+            by ``g_EI(v)`` (0: the core's ``EA`` alone): the jammed sleeve carries axial
+            load (the DEM's payload stretches the jammed segment ~19x less than its core).
         yield_moment_vented, yield_moment_jammed: sleeve yield moment ``M_y`` at v = 0 and
             v = 1, N m, interpolated with ``g_y(v) = v ** yield_exponent``
             (*placeholders* 0, 5e-3).
@@ -138,6 +141,7 @@ class ReducedConfig:
     sleeve_EI_vented: float = 5e-4
     sleeve_EI_jammed: float = 2e-2
     stiffness_exponent: float = 1.0
+    sleeve_EA_jammed: float = 0.0
     yield_moment_vented: float = 0.0
     yield_moment_jammed: float = 5e-3
     yield_exponent: float = 1.0
@@ -176,6 +180,7 @@ class ReducedConfig:
         check_real(c + "sleeve_EI_vented", self.sleeve_EI_vented, 0.0, None)
         check_real(c + "sleeve_EI_jammed", self.sleeve_EI_jammed, 0.0, None)
         check_real(c + "stiffness_exponent", self.stiffness_exponent, 0.0, None, lo_open=True)
+        check_real(c + "sleeve_EA_jammed", self.sleeve_EA_jammed, 0.0, None)
         check_real(c + "yield_moment_vented", self.yield_moment_vented, 0.0, None)
         check_real(c + "yield_moment_jammed", self.yield_moment_jammed, 0.0, None)
         check_real(c + "yield_exponent", self.yield_exponent, 0.0, None, lo_open=True)
@@ -220,6 +225,10 @@ class ReducedConfig:
         """Elastic bending stiffness of the sleeve at ``vacuum``, N m^2."""
         return self.sleeve_EI_vented + (self.sleeve_EI_jammed - self.sleeve_EI_vented) \
             * self.stiffness_shape(vacuum)
+
+    def axial_stiffness(self, vacuum: float) -> float:
+        """Axial stiffness of core and sleeve at ``vacuum``, N (``EA``)."""
+        return self.core_EA + self.sleeve_EA_jammed * self.stiffness_shape(vacuum)
 
     def yield_moment(self, vacuum: float) -> float:
         """Sleeve yield moment ``M_y(v)``, N m."""
@@ -371,7 +380,6 @@ class ReducedSegment:
         p[_rk.P_DT] = cfg.dt
         p[_rk.P_THETA] = 1.0 if cfg.integrator == "euler" else 0.5
         p[_rk.P_EIC] = cfg.core_EI
-        p[_rk.P_KAX] = cfg.core_EA / cfg.dx
         p[_rk.P_DX] = cfg.dx
         p[_rk.P_TAUB] = cfg.bending_retardation
         p[_rk.P_TAUA] = cfg.axial_retardation
@@ -391,6 +399,7 @@ class ReducedSegment:
     def _apply(self) -> None:
         cfg, p, v = self.config, self._par, self._vacuum
         p[_rk.P_EIS] = cfg.sleeve_EI(v)
+        p[_rk.P_KAX] = cfg.axial_stiffness(v) / cfg.dx
         p[_rk.P_H] = cfg.hardening_modulus(v)
         p[_rk.P_MY] = cfg.yield_moment(v)
         p[_rk.P_RELAX] = cfg.vent_relax_rate * (1.0 - cfg.stiffness_shape(v))

@@ -52,7 +52,7 @@ def test_baselines_rank_the_same_under_both_models():
     agents = sorted(dem)
     assert len(agents) == 5
     red = {a: evaluate(a, len(SEEDS), SEEDS[0], env_kwargs={"model": "reduced"},
-                       env_id="JamSegment-v1", num_envs=4, progress=False)["mean_return"]
+                       env_id="JamSegment-v1", num_envs=20, progress=False)["mean_return"]
            for a in agents}
     rho = spearman([dem[a] for a in agents], [red[a] for a in agents])
     table = ", ".join(f"{a} {dem[a]:.2f} / {red[a]:.2f}" for a in agents)

@@ -23,7 +23,7 @@ from gymnasium.vector import AutoresetMode
 from rollouts import assert_same, rollout
 
 import jamgym  # noqa: F401  (registers the ids)
-from envs import jam_segment
+from envs import fidelity, jam_segment
 from envs.jam_segment import MODELS, JamSegmentEnv
 from envs.vector import JamSegmentVectorEnv
 from jamgym import ReducedSegment, Segment, SegmentConfig
@@ -97,9 +97,11 @@ def test_the_reduced_env_builds_no_dem_segment_and_settles_its_own_start():
     cfg = SegmentConfig()
     assert (rc.length, rc.n_nodes, rc.axis, rc.dt) == (cfg.length, cfg.n_core, cfg.axis, 1e-3)
     # the registered config runs the DEM-calibrated parameters (their mass is the built
-    # DEM segment's moving mass, which the config-only estimate matches within 1 %)
+    # DEM segment's moving mass, which the config-only estimate matches within 1 %): the
+    # static calibration with the env-path fit over it
     assert e.reduced_calibrated
-    assert rc == calibrated_config(2, segment_config=cfg)
+    assert rc == calibrated_config(2, segment_config=cfg).with_(**fidelity.env_params())
+    assert fidelity.env_params() and rc != calibrated_config(2, segment_config=cfg)
     assert rc.mass == pytest.approx(estimate_segment_mass(cfg), rel=1e-2)
     assert e._n_sub == 20 and e._period == pytest.approx(0.02, rel=1e-12)
     start = e._start_state

@@ -411,20 +411,24 @@ def test_damping_ratio_of_the_first_mode():
     assert zeta == pytest.approx(expected, rel=0.03), (zeta, expected)
 
 
-@pytest.mark.parametrize("added_mass", [0.0, 0.05])
-def test_hanging_chain_stretches_under_its_weight(added_mass):
-    """Axial springs EA / dx: each edge stretches by the weight below it over k (an added
-    mass has no weight)."""
-    cfg = bare(dt=1.0, gravity=(0.0, -9.81), added_mass=added_mass)
+@pytest.mark.parametrize("added_mass, vacuum", [(0.0, 0.0), (0.05, 0.0), (0.0, 0.5)])
+def test_hanging_chain_stretches_under_its_weight(added_mass, vacuum):
+    """Axial springs EA(v) / dx: each edge stretches by the weight below it over k (an
+    added mass has no weight); the sleeve adds ``sleeve_EA_jammed g_EI(v)`` to EA."""
+    cfg = bare(dt=1.0, gravity=(0.0, -9.81), added_mass=added_mass, sleeve_EA_jammed=500.0,
+               stiffness_exponent=2.0)
     seg = ReducedSegment(cfg)
+    seg.set_vacuum(vacuum)
     seg.set_payload(0.01)
     seg.step(30)
+    ea = cfg.core_EA + 500.0 * vacuum**2
+    assert cfg.axial_stiffness(vacuum) == pytest.approx(ea, rel=1e-15)
     m = np.full(cfg.n_nodes, cfg.mass / (cfg.n_nodes - 1))
     m[0] *= 0.5
     m[-1] *= 0.5
     m[-1] += 0.01
     below = np.cumsum(m[::-1])[::-1][1:]  # mass below each edge
-    stretch = (9.81 * below / (cfg.core_EA / cfg.dx)).sum()
+    stretch = (9.81 * below / (ea / cfg.dx)).sum()
     assert -seg.tip_position()[1] - cfg.length == pytest.approx(stretch, rel=1e-6)
     assert abs(seg.tip_deflection()) < 1e-15
 
