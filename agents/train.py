@@ -613,6 +613,7 @@ class _Plan:
     resume_step: int | None = None  # checkpoint step when resuming
     env_id: str = ENV_ID
     config: dict[str, Any] = dataclasses.field(default_factory=dict)
+    init_from: tuple[Path, Path] | None = None  # (model .zip, VecNormalize .pkl) to start from
 
 
 def _versions() -> dict[str, str]:
@@ -628,9 +629,45 @@ def _versions() -> dict[str, str]:
             "numpy": str(np.__version__)}
 
 
+#: hyperparameters that fix what a policy means: a run may start from another run's policy
+#: (``init_from``) only when these are the same
+_POLICY_KEYS = ("policy", "policy_kwargs", "rescale_actions", "residual", "residual_scale",
+                "residual_params", "normalize")
+
+
+def _init_source(init_from: str | os.PathLike, env_id: str, hp: dict[str, Any]
+                 ) -> tuple[Path, Path]:
+    """The model and normalisation files of the run (or shipped model) ``init_from`` to
+    start a new run from (its best model, else its last), checked against the new run."""
+    src = Path(init_from)
+    cfg = _load_yaml(src / _CONFIG) if (src / _CONFIG).is_file() else None
+    if not isinstance(cfg, Mapping) or not isinstance(cfg.get("hyperparams"), Mapping):
+        raise FileNotFoundError(f"init_from={str(src)!r} is not a run directory or shipped "
+                                f"model (no {_CONFIG} with hyperparams)")
+    for model, stats in (("best_model.zip", "best_vecnormalize.pkl"),
+                         ("last_model.zip", "vecnormalize.pkl")):
+        if (src / model).is_file() and (src / stats).is_file():
+            break
+    else:
+        raise FileNotFoundError(f"init_from={str(src)!r} holds no best_model.zip with "
+                                "best_vecnormalize.pkl, nor last_model.zip with "
+                                "vecnormalize.pkl")
+    if cfg.get("env_id") != env_id:
+        raise ValueError(f"init_from={str(src)!r} was trained on {cfg.get('env_id')!r}, "
+                         f"not {env_id!r}: its policy does not fit")
+    theirs = _validate({**_ADDED_KEYS, **cfg["hyperparams"]})
+    differ = [k for k in _POLICY_KEYS if theirs.get(k) != hp.get(k)]
+    if differ:
+        raise ValueError(f"init_from={str(src)!r}: its {', '.join(differ)} differ from this "
+                         "run's (" + "; ".join(f"{k}: {theirs.get(k)!r} there, {hp.get(k)!r} "
+                                               "here" for k in differ)
+                         + "): the policy would mean something else")
+    return src / model, src / stats
+
+
 def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_freq,
               eval_episodes, checkpoint_freq, env_id=ENV_ID, residual=None,
-              physics=None) -> _Plan:
+              physics=None, init_from=None) -> _Plan:
     from jamgym._checks import check_int
 
     env_id = _check_env_id(env_id)
@@ -650,6 +687,7 @@ def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_fr
             from None
     kw = with_physics(_normalise_env_kwargs(env_kwargs, env_id), physics, env_id)
     _make_env_kwargs(kw)  # checks the config fields early
+    source = None if init_from is None else _init_source(init_from, env_id, hp)
     if out_dir is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out_dir = Path("out") / "runs" / f"ppo_{env_id}_seed{seed}_{stamp}"
@@ -667,7 +705,7 @@ def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_fr
 
     prepare_out(run, flag="out_dir")  # writable, before any env is built
     return _Plan(run_dir=run, timesteps=hp["n_timesteps"], seed=seed, env_kwargs=kw, hp=hp,
-                 env_id=env_id)
+                 env_id=env_id, init_from=source)
 
 
 def _plan_resume(resume, timesteps, given: dict[str, Any]) -> _Plan:
@@ -1008,12 +1046,21 @@ def _run(plan: _Plan, command: str, progress: bool, verbose: int, callback: Any)
                       "eval_seeds": [EVAL_SEED_BASE + i for i in range(
                           min(hp["eval_episodes"], MAX_EVAL_ENVS))],
                       "created": time.strftime("%Y-%m-%dT%H:%M:%S"), "versions": _versions()}
+            if plan.init_from is not None:
+                config["init_from"] = {"model": str(plan.init_from[0]),
+                                       "normalize": str(plan.init_from[1])}
             (run / _CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
             with (run / "command.txt").open("w") as f:
                 f.write(command + "\n")
             norm = hp["normalize"]
             venv = VecNormalize(train_env, training=True, gamma=hp["gamma"], **norm)
             model = PPO(env=venv, seed=plan.seed, verbose=0, **_ppo_kwargs(hp))
+            if plan.init_from is not None:  # fine-tuning: another run's policy and statistics
+                src_model, src_stats = plan.init_from
+                model.policy.load_state_dict(
+                    PPO.load(src_model, device=hp["device"]).policy.state_dict())
+                stats = VecNormalize.load(str(src_stats), train_env)
+                venv.obs_rms, venv.ret_rms = stats.obs_rms, stats.ret_rms
             env_space = train_env.unwrapped.env_action_space
             # stored in the model file, read by load_policy (actions in the env's units; a
             # residual policy's are corrections, mapped by agents.residual.ResidualPolicy)
@@ -1107,7 +1154,7 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
           checkpoint_freq: int | None = None, *, progress: bool = False, verbose: int = 0,
           callback: Any = None, command: str | None = None,
           env_id: str | None = None, residual: str | None = None,
-          physics: str | None = None) -> Path:
+          physics: str | None = None, init_from: str | os.PathLike | None = None) -> Path:
     """Train PPO on ``env_id`` (``"JamSegment-v0"``, the default, or ``"JamSegment3D-v0"``;
     its section of ``agents/ppo.yaml``); returns the run directory.
 
@@ -1124,19 +1171,25 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
     ``physics``: ``"dem"`` (default) or ``"reduced"`` (the planar envs' ``model``: the
     reduced-order segment), recorded in the run's ``env_kwargs`` (so a resumed run keeps it)
     and as ``physics`` in its ``config.yaml``.
+    ``init_from``: a run directory or shipped model to start from (fine-tuning): its
+    policy's weights and its observation and return statistics (best model, else last);
+    it must have been trained on ``env_id`` with the same policy hyperparameters
+    (:data:`_POLICY_KEYS`), on either physics. Recorded in ``config.yaml``.
     Raises :class:`TrainConfigError` (a ``ValueError``) on bad input.
     """
     given = {"n_envs": n_envs, "seed": seed, "out_dir": out_dir, "env_kwargs": env_kwargs,
              "hyperparams": hyperparams, "eval_freq": eval_freq,
              "eval_episodes": eval_episodes, "checkpoint_freq": checkpoint_freq,
-             "env_id": env_id, "residual": residual, "physics": physics}
+             "env_id": env_id, "residual": residual, "physics": physics,
+             "init_from": init_from}
     try:
         if resume is not None:
             plan = _plan_resume(resume, timesteps, given)
         else:
             plan = _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams,
                              eval_freq, eval_episodes, checkpoint_freq,
-                             ENV_ID if env_id is None else env_id, residual, physics)
+                             ENV_ID if env_id is None else env_id, residual, physics,
+                             init_from)
     except TrainConfigError:
         raise
     except (TypeError, ValueError, FileNotFoundError) as err:
@@ -1394,7 +1447,8 @@ _CLI_OPTIONS = (("--env", "env"), ("--timesteps", "timesteps"), ("--n-envs", "n_
                 ("--resume", "resume"), ("--out", "out"), ("--env-kwargs", "env_kwargs"),
                 ("--eval-freq", "eval_freq"), ("--eval-episodes", "eval_episodes"),
                 ("--checkpoint-freq", "checkpoint_freq"), ("--hyperparams", "hyperparams"),
-                ("--residual", "residual"), ("--physics", "physics"))
+                ("--residual", "residual"), ("--physics", "physics"),
+                ("--init-from", "init_from"))
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -1418,7 +1472,7 @@ def _cmd_ppo(args: argparse.Namespace) -> int:
                     eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
                     progress=not args.no_progress, verbose=0 if args.quiet else 1 + args.verbose,
                     command=command, env_id=args.env, residual=args.residual,
-                    physics=args.physics)
+                    physics=args.physics, init_from=args.init_from)
     except TrainConfigError as err:
         print(f"jamgym train ppo: error: {err}", file=sys.stderr)
         return 2
@@ -1472,8 +1526,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "JamSegment-v0: pid)")
     q.add_argument("--physics", choices=list(PHYSICS), default=None,
                    help="the segment model: dem (the DEM, default) or reduced (the fast "
-                        "reduced-order segment, planar envs only; uncalibrated); recorded "
+                        "reduced-order segment, planar envs only; fitted to the DEM); recorded "
                         "in the run (with --resume: the run's)")
+    q.add_argument("--init-from", metavar="RUN_DIR", default=None,
+                   help="start from this run's (or shipped model's) policy and statistics: "
+                        "fine-tune, e.g. a reduced-trained policy on the DEM")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.add_argument("--quiet", action="store_true", help="print only the run directory")
     q.add_argument("-v", "--verbose", action="count", default=0,
