@@ -606,5 +606,16 @@ def _main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m envs.fidelity``: a refused output is an error message (exit 2)."""
+    import sys
+
+    try:
+        return _main(argv)
+    except (FileExistsError, PermissionError, FileNotFoundError) as err:
+        print(f"python -m envs.fidelity: error: {err}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    raise SystemExit(_main())
+    raise SystemExit(main())

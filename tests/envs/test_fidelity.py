@@ -161,3 +161,15 @@ def test_distance_and_returns_bounded(test_rows):
 def test_agreement_meets_the_issue_targets(test_rows):
     s = summarize(test_rows)
     assert s["distance"]["median"] <= 0.01 and s["return_rel"]["median"] <= 0.10
+
+
+def test_commands_refuse_to_overwrite_their_data(tmp_path, capsys):
+    """The DEM reference and the shipped fit are never overwritten silently: the refusal
+    comes before any simulation, as an error message naming the file (exit status 2)."""
+    out = tmp_path / "x.json"
+    out.write_text("{}")
+    assert fidelity.main(["fit", "--out", str(out)]) == 2
+    assert fidelity.main(["record", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count(str(out)) == 2 and "--overwrite" in err
+    assert out.read_text() == "{}"
