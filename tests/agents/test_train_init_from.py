@@ -62,10 +62,7 @@ def test_a_run_starts_from_another_runs_policy(tmp_path):
     fresh = _AtStart()
     _run(tmp_path, "fresh", seed=2, callback=fresh)
     assert not all(torch.equal(fresh.weights[k], want[k]) for k in want)
-
-
-def test_init_from_refuses_a_policy_that_means_something_else(tmp_path):
-    src = _run(tmp_path, "src")
+    # refused: a policy that would mean something else, a folder that is no run, a resume
     with pytest.raises(TrainConfigError, match="residual"):
         _run(tmp_path, "a", init_from=src, hyperparams={**HP, "residual": "bang-bang"})
     with pytest.raises(TrainConfigError, match="not a run directory"):

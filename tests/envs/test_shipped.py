@@ -39,8 +39,11 @@ def test_index_names_every_file_and_the_command():
         ext = "npz" if stem == "start" else "npy"
         assert (shipped.DATA_DIR / f"{stem}-{d}.{ext}").exists()
         assert e["command"] == shipped.COMMAND and e["machine"]["arch"]
-    files = {p.name for p in shipped.DATA_DIR.iterdir()} - {shipped.INDEX}
-    assert len(files) == len(index)  # no stale file is left behind
+    # no stale state is left behind (the folder also holds envs.fidelity's DEM reference
+    # and fit, which the index does not cover)
+    files = {p.name for p in shipped.DATA_DIR.iterdir()
+             if p.name.startswith(("start-", "target-"))}
+    assert len(files) == len(index)
 
 
 @pytest.mark.parametrize("env_id", ["JamSegment-v0", "JamSegment-v1"])
