@@ -258,13 +258,13 @@ def test_pickle_round_trip_continues_the_episode(env):
 # All episodes start from the one shipped packing (segment_seed 0): the reset seeds only draw
 # the payload mass (one target, a fixed payload time), so SEEDS samples payload_range, not
 # the packing (a fresh packing costs its settling and target shape, ~15 s each).
-# Three of the six seeds 0-5 that these tests ran on before (all passing there): the
-# lightest payload (seed 3: 13.4 g), the heaviest (seed 4: 47.7 g) and one between (seed 2:
-# 20.5 g). Every assertion below holds on a subset that keeps both extremes, and the
-# vector env gives each episode bit for bit as alone; half the DEM time of six (test budget).
+# Two of the six seeds 0-5 that these tests ran on before (all passing there): the
+# lightest payload (seed 3: 13.4 g) and the heaviest (seed 4: 47.7 g). Every assertion
+# below holds on a subset that keeps both extremes, and the vector env gives each episode
+# bit for bit as alone (the test budget; make test-long's zero-g case uses the same two).
 PHYS = dict(control_period=0.04, episode_length=20, target_actuations=(0.7,),
             payload_time_range=(0.5, 0.5))
-SEEDS = (2, 3, 4)
+SEEDS = (3, 4)
 
 
 def _never_jam(a):

@@ -19,8 +19,9 @@ from jamgym.measure import tip_stiffness
 
 pytestmark = pytest.mark.slow
 
-LEVELS = (0.0, 0.5, 1.0)
-#: the levels between, 0.25 and 0.75 (docs/physics.md's table): with JAMGYM_LONG_TESTS=1
+#: make test: vented and jammed (the test budget: each level is ~65 CPU s); the monotone
+#: rise over the levels between (docs/physics.md's table) with JAMGYM_LONG_TESTS=1
+LEVELS = (0.0, 1.0)
 LONG_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
 PUBLISHED_RATIO = (2.0, 8.0)
 
@@ -37,7 +38,7 @@ def _report(res: dict, plane: float) -> str:
     return "\n".join(lines)
 
 
-@pytest.mark.parametrize("levels", [pytest.param(LEVELS, id="3-levels"),
+@pytest.mark.parametrize("levels", [pytest.param(LEVELS, id="2-levels"),
                                     pytest.param(LONG_LEVELS, id="5-levels",
                                                  marks=pytest.mark.long)])
 def test_3d_tip_stiffness_rises_monotonically_with_vacuum(levels, record_property):
