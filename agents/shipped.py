@@ -113,8 +113,8 @@ def package(run_dir: str | Path, name: str, *, result: dict[str, Any] | None = N
         "timesteps": cfg.get("timesteps"),
         "seed": cfg.get("seed"),
         "command": command,
-        "code_commit": commit or _git_commit(Path(__file__).resolve().parent.parent),
-        "packaged_at_commit": _git_commit(Path(__file__).resolve().parent.parent),
+        "code_commit": commit or _git_commit(ROOT),
+        "packaged_at_commit": _git_commit(ROOT),
         "machine": _machine(),
         "versions": cfg.get("versions"),
         "evaluate_command": evaluate_command

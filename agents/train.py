@@ -637,21 +637,15 @@ _POLICY_KEYS = ("policy", "policy_kwargs", "rescale_actions", "residual", "resid
 
 def _init_source(init_from: str | os.PathLike, env_id: str, hp: dict[str, Any]
                  ) -> tuple[Path, Path]:
-    """The model and normalisation files of the run (or shipped model) ``init_from`` to
-    start a new run from (its best model, else its last), checked against the new run."""
+    """The model and normalisation files that :func:`load_policy` would load from the run
+    (or shipped model) ``init_from``, to start a new run from, checked against it."""
     src = Path(init_from)
-    cfg = _load_yaml(src / _CONFIG) if (src / _CONFIG).is_file() else None
+    cfg = run_config(src) if src.is_dir() else None
     if not isinstance(cfg, Mapping) or not isinstance(cfg.get("hyperparams"), Mapping):
         raise FileNotFoundError(f"init_from={str(src)!r} is not a run directory or shipped "
                                 f"model (no {_CONFIG} with hyperparams)")
-    for model, stats in (("best_model.zip", "best_vecnormalize.pkl"),
-                         ("last_model.zip", "vecnormalize.pkl")):
-        if (src / model).is_file() and (src / stats).is_file():
-            break
-    else:
-        raise FileNotFoundError(f"init_from={str(src)!r} holds no best_model.zip with "
-                                "best_vecnormalize.pkl, nor last_model.zip with "
-                                "vecnormalize.pkl")
+    model = _model_file(src)
+    stats = _stats_for(model)
     if cfg.get("env_id") != env_id:
         raise ValueError(f"init_from={str(src)!r} was trained on {cfg.get('env_id')!r}, "
                          f"not {env_id!r}: its policy does not fit")
@@ -662,7 +656,7 @@ def _init_source(init_from: str | os.PathLike, env_id: str, hp: dict[str, Any]
                          "run's (" + "; ".join(f"{k}: {theirs.get(k)!r} there, {hp.get(k)!r} "
                                                "here" for k in differ)
                          + "): the policy would mean something else")
-    return src / model, src / stats
+    return model, stats
 
 
 def _plan_new(timesteps, n_envs, seed, out_dir, env_kwargs, hyperparams, eval_freq,
@@ -1172,7 +1166,8 @@ def train(timesteps: int | None = None, n_envs: int | None = None, seed: int | N
     reduced-order segment), recorded in the run's ``env_kwargs`` (so a resumed run keeps it)
     and as ``physics`` in its ``config.yaml``.
     ``init_from``: a run directory or shipped model to start from (fine-tuning): its
-    policy's weights and its observation and return statistics (best model, else last);
+    policy's weights and its observation and return statistics (the model
+    :func:`load_policy` loads: best, else last, else the latest checkpoint);
     it must have been trained on ``env_id`` with the same policy hyperparameters
     (:data:`_POLICY_KEYS`), on either physics. Recorded in ``config.yaml``.
     Raises :class:`TrainConfigError` (a ``ValueError``) on bad input.

@@ -222,6 +222,17 @@ def _dem_static(env_id: str, fraction: float) -> np.ndarray:
     return static_shape(_worker_env(env_id), fraction)
 
 
+def _check_out(out: str | os.PathLike, refuse_existing: str | None) -> Path:
+    """``out`` as a path, after checking (before any work) that its folder can be written
+    and, with ``refuse_existing`` (what to do instead), that it does not exist yet."""
+    out = Path(out)
+    if refuse_existing is not None and out.exists():
+        raise FileExistsError(f"{out} exists: {refuse_existing}")
+    if not out.parent.is_dir() or not os.access(out.parent, os.W_OK):
+        raise PermissionError(f"cannot write {out}: {out.parent} is not a writable folder")
+    return out
+
+
 def record_dem_reference(env_id: str, seeds: Iterable[int], out: str | os.PathLike,
                          workers: int = 1, progress: bool = True,
                          statics: Sequence[float] = STATIC_FRACTIONS,
@@ -234,11 +245,7 @@ def record_dem_reference(env_id: str, seeds: Iterable[int], out: str | os.PathLi
 
     from tqdm.auto import tqdm
 
-    out = Path(out)
-    if out.exists():
-        raise FileExistsError(f"{out} exists: remove it first (it is the reference data)")
-    if not out.parent.is_dir() or not os.access(out.parent, os.W_OK):
-        raise PermissionError(f"cannot write {out}: {out.parent} is not a writable folder")
+    out = _check_out(out, "remove it first (it is the reference data)")
     seeds = [int(s) for s in seeds]
     workers = check_int("workers", workers, 1, None)
     t0 = time.perf_counter()
@@ -368,14 +375,12 @@ def _residuals(env, refs: dict[int, dict], node_stride: int, step_stride: int,
         out.append(static_weight * np.nan_to_num(d, nan=1.0) / math.sqrt(d.size))
     for s, ref in refs.items():
         rec = record_episode(env, s, ref["actions"])
-        n = len(ref["centreline"])
-        m = len(rec["centreline"])
         a = ref["centreline"][1::step_stride, node_stride - 1::node_stride]
-        b = np.full_like(a, np.nan)
-        bb = rec["centreline"][1::step_stride, node_stride - 1::node_stride]
-        b[:len(bb)] = bb
-        d = (b - a).ravel() if m == n else np.full(a.size, 1.0)  # unstable: a large miss
-        d = np.nan_to_num(d, nan=1.0)
+        if len(rec["centreline"]) == len(ref["centreline"]):
+            d = np.nan_to_num((rec["centreline"][1::step_stride, node_stride - 1::node_stride]
+                               - a).ravel(), nan=1.0)
+        else:  # ended early (unstable): a large miss
+            d = np.full(a.size, 1.0)
         out.append(d / math.sqrt(d.size))
         out.append([return_weight * (rec["return"] - ref["return"]) / abs(ref["return"])])
     return np.concatenate(out)
@@ -439,7 +444,6 @@ def fit_reduced(env_id: str, refs: dict[int, dict], fields: Sequence[str] = FIT_
     z0 = encode(x0)
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
     bar = tqdm(desc="fit (evaluations)", disable=not progress)
-    envs: dict[tuple, Any] = {}
     best = {"cost": math.inf, "params": decode(z0)}
 
     def fun(z):
@@ -469,7 +473,6 @@ def fit_reduced(env_id: str, refs: dict[int, dict], fields: Sequence[str] = FIT_
     res = least_squares(fun, z0, bounds=(lo, hi), x_scale=1.0, diff_step=1e-3,
                         max_nfev=max_nfev)
     bar.close()
-    del envs
     return {"params": decode(res.x), "start": decode(z0), "cost_start": c0,
             "cost": float(res.cost), "nfev": int(res.nfev), "status": int(res.status),
             "message": str(res.message), "wall_s": time.perf_counter() - t0,
@@ -540,11 +543,8 @@ def fit_and_write(out: str | os.PathLike = ENV_PARAMS_FILE, max_nfev: int = 40,
 
     from .shipped import _git_commit, machine
 
-    out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists: pass overwrite=True (--overwrite) to replace it")
-    if not out.parent.is_dir() or not os.access(out.parent, os.W_OK):
-        raise PermissionError(f"cannot write {out}: {out.parent} is not a writable folder")
+    out = _check_out(out, None if overwrite else
+                     "pass overwrite=True (--overwrite) to replace it")
     meta, refs = load_reference()
     res = fit_reduced("JamSegment-v1", {s: refs[s] for s in FIT_SEEDS},
                       fields=FIT_FIELDS, start=env_params(), max_nfev=max_nfev,

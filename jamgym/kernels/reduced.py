@@ -58,6 +58,13 @@ MAX_SPLIT = 4
 
 
 @njit(cache=True)
+def inertial_mass(par, mass, j):
+    """Inertial mass of node ``j``, kg: its mass and the added mass (half at the tip)."""
+    added = par[P_ADDED] if j < mass.shape[0] - 1 else 0.5 * par[P_ADDED]
+    return mass[j] + added
+
+
+@njit(cache=True)
 def return_map(kappa, kp, q, eis, hard, my):
     """Sleeve return mapping at curvature ``kappa`` (1/m) from the plastic state
     ``(kp, q)``: returns (sigma N m, tangent dsigma/dkappa N m^2, new kp, new q).
@@ -155,7 +162,7 @@ def _assemble(par, h, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A
     # inertia (with the added mass: inertial, weightless), mass damping, gravity
     for j in range(1, nn):
         m = mass[j]
-        mi = m + (par[P_ADDED] if j < nn - 1 else 0.5 * par[P_ADDED])
+        mi = inertial_mass(par, mass, j)
         for d in range(2):
             r = 2 * (j - 1) + d
             g = par[P_GX] if d == 0 else par[P_GY]
@@ -478,8 +485,7 @@ def reduced_energy(par, mass, lbar, x, v, kp, q, st, out):
     kin = 0.0
     grav = 0.0
     for j in range(nn):
-        mi = mass[j] + (par[P_ADDED] if j < nn - 1 else 0.5 * par[P_ADDED])
-        kin += 0.5 * mi * (v[j, 0] * v[j, 0] + v[j, 1] * v[j, 1])
+        kin += 0.5 * inertial_mass(par, mass, j) * (v[j, 0] * v[j, 0] + v[j, 1] * v[j, 1])
         grav -= mass[j] * (par[P_GX] * x[j, 0] + par[P_GY] * x[j, 1])
     L0 = par[P_DX] * (1.0 - st[0])
     ax = 0.0
