@@ -104,10 +104,14 @@ def test_reference_static_shapes_are_the_shipped_targets(reference):
 
 @pytest.mark.slow
 def test_reference_replays_on_the_dem(reference):
-    """The first 10 control steps of test episode 30000 on the DEM env equal the shipped
-    record to float32 storage (the DEM is deterministic; 10 steps leave no room for a
-    chaotic drift)."""
-    _, recs = reference
+    """The first 10 control steps of test episode 30000 on the DEM env give the shipped
+    record: to float32 storage on the machine that made it (the DEM is deterministic),
+    elsewhere within the physical spread. Measured: perturbing the start's particles by
+    1e-12 m moves the centreline by 1.9e-3 L and the rewards by 0.32 % within these 10
+    steps, so a machine whose last bits differ gets bounds of 0.01 L and 2 %."""
+    from envs import shipped
+
+    meta, recs = reference
     env = gym.make("JamSegment-v1").unwrapped
     ref = recs[TEST_SEEDS[0]]
     env.reset(seed=TEST_SEEDS[0])
@@ -116,8 +120,14 @@ def test_reference_replays_on_the_dem(reference):
         rewards.append(env.step(a)[1])
         lines.append(fidelity._centreline(env))
     env.close()
-    np.testing.assert_allclose(np.array(lines), ref["centreline"][:11], atol=1e-6)
-    np.testing.assert_allclose(rewards, ref["reward"][:10], rtol=1e-9, atol=1e-12)
+    lines, rewards = np.array(lines), np.array(rewards)
+    if json.dumps(meta["machine"], sort_keys=True) == json.dumps(shipped.machine(),
+                                                                 sort_keys=True):
+        np.testing.assert_allclose(lines, ref["centreline"][:11], atol=1e-6)
+        np.testing.assert_allclose(rewards, ref["reward"][:10], rtol=1e-9, atol=1e-12)
+    else:
+        assert np.abs(lines - ref["centreline"][:11]).max() < 0.01
+        np.testing.assert_allclose(rewards, ref["reward"][:10], rtol=0.02)
 
 
 # ------------------------------------------------------------------ the agreement
