@@ -60,6 +60,10 @@ MAX_BEAD_LAYERS = 25
 #: most beads in a packed sleeve (estimated; the default 3D sleeve holds about 600: the
 #: cost of a step grows linearly with them)
 MAX_BEADS = 50_000
+#: draws of a planar sleeve strip's bead positions before a packing failure is reported
+#: (draw 0 is the one every segment used before redraws existed: a packing seed that built
+#: then builds the same beads now)
+PACKING_DRAWS = 3
 
 #: fields whose default depends on another field (``None`` given: derived from it);
 #: :meth:`SegmentConfig.with_` re-derives them when that field changes
@@ -929,15 +933,23 @@ class Segment:
 
         pts, rad = [], []
         for q, side in enumerate((-1.0, 1.0)):
-            try:
-                res = random_packing(Box((s0, y0), (s1, y1)), fraction=cfg.packing_fraction,
-                                     radii=radii, seed=2 * self.seed + q)
-            except PackingError as err:
-                raise ValueError(
-                    f"SegmentConfig.packing_fraction={cfg.packing_fraction!r}: the beads do "
-                    f"not fit without overlaps in the {y1 - y0:.4g} m thick sleeve ({err}); "
-                    "valid range: below the jamming fraction of the strip (about 0.76 for "
-                    "two bead layers)") from None
+            # the strip's draw 0 is seed 2 seed + q; a draw the relaxation cannot free of
+            # overlaps (the default fraction sits close to the strip's jamming point: one
+            # packing seed in six, seed 4) is redrawn, at most PACKING_DRAWS times in all
+            for attempt in range(PACKING_DRAWS):
+                try:
+                    res = random_packing(Box((s0, y0), (s1, y1)),
+                                         fraction=cfg.packing_fraction, radii=radii,
+                                         seed=attempt * 2**32 + 2 * self.seed + q)
+                    break
+                except PackingError as err:
+                    if attempt + 1 == PACKING_DRAWS:
+                        raise ValueError(
+                            f"SegmentConfig.packing_fraction={cfg.packing_fraction!r}: the "
+                            f"beads do not fit without overlaps in the {y1 - y0:.4g} m thick "
+                            f"sleeve in {PACKING_DRAWS} draws ({err}); valid range: below "
+                            "the jamming fraction of the strip (about 0.76 for two bead "
+                            "layers)") from None
             pts.append(np.stack([res.positions[:, 0], side * res.positions[:, 1]], axis=1))
             rad.append(res.radii)
         pts = np.concatenate(pts)

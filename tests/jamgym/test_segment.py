@@ -36,6 +36,41 @@ def test_vacuum_overlap_stays_small():
     assert ov.max() < 0.03
 
 
+def test_every_packing_seed_builds_a_full_non_overlapping_sleeve():
+    """Packing seed 4's first draw of its first strip does not relax free of overlaps at
+    the default fraction: that strip is redrawn (``PACKING_DRAWS``). Seed 4 then builds a
+    sleeve like seed 0's: the bead count within 2, beads inside the sleeve, and no two
+    beads overlapping by more than 5 % of the smallest radius once built and relaxed."""
+    from jamgym import packing as pk
+    from jamgym.segment import PACKING_DRAWS
+
+    cfg = SegmentConfig()
+    y0, y1 = cfg.core_radius, cfg.membrane_radius_m - cfg.membrane_node_radius_m
+    strip = pk.Box((cfg.membrane_node_radius_m, y0),
+                   (cfg.length - cfg.membrane_node_radius_m, y1))
+
+    def radii(rng, k):
+        return cfg.bead_radius * (1.0 + cfg.bead_radius_spread * (rng.random(k) - 0.5))
+
+    with pytest.raises(pk.PackingError):  # the draw that used to stop seed 4
+        pk.random_packing(strip, fraction=cfg.packing_fraction, radii=radii, seed=2 * 4)
+    assert PACKING_DRAWS >= 2
+    counts = []
+    for seed in (0, 4):
+        seg = Segment(cfg, seed=seed)
+        b = seg.parts.beads
+        x = seg.world.positions[b]
+        r = seg.world.radii[b]
+        counts.append(len(b))
+        lateral = np.abs(x[:, 0])  # the axis hangs along -y: the lateral coordinate is x
+        assert np.all(lateral > y0 - 0.05 * cfg.bead_radius)
+        assert np.all(lateral < y1 + 0.05 * cfg.bead_radius)
+        d = np.linalg.norm(x[:, None] - x[None], axis=-1) + np.eye(len(b))
+        overlap = (r[:, None] + r[None] - d) / r.min()
+        assert overlap.max() < 0.05, (seed, overlap.max())
+    assert abs(counts[1] - counts[0]) <= 2
+
+
 def test_jammed_segment_deflects_far_less_than_vented():
     """Same 0.2 N transverse tip load: the jammed (pressure model) segment holds."""
     cfg = SegmentConfig()
