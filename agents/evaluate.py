@@ -225,7 +225,9 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
              num_envs: int = 1, progress: bool = True, *, model: str | None = None,
              params: dict[str, Any] | None = None, record: bool = False,
              name: str | None = None, env_id: str = "JamSegment-v0",
-             deterministic: bool | None = None, expected: bool = False) -> dict[str, Any]:
+             deterministic: bool | None = None, expected: bool = False,
+             backend: str | None = None, workers: int | None = None,
+             address: str | None = None) -> dict[str, Any]:
     """Evaluate one agent on ``episodes`` episodes (episode ``i``: reset seed ``seed + i``).
 
     ``agent``: a controller name, ``"ppo"`` (with ``model``) or a predictor object (see
@@ -241,6 +243,12 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     :func:`agents.residual.clipped_gaussian_mean`) instead of ``clip(mean)``.
     ``record``: also return ``"trace"``, the step-by-step record of episode 0 (observations,
     actions, vacuum, errors) for :func:`plot_episode`.
+    ``backend``: ``None`` (default: the batches run here, ``num_envs`` envs on the Numba
+    threads), or ``"local"``, ``"ray"`` or ``"serial"``: the batches of ``num_envs``
+    episodes are tasks of :mod:`jamgym.sweep`'s backends (``workers`` processes or CPUs,
+    ``address`` a Ray cluster's), one Numba thread each; the results are the same as
+    here, episode by episode (tested). The agent must then be a name, and a ``model``
+    path must be readable where the tasks run.
 
     Returns a dict: ``agent``, ``episodes``, ``seeds``, ``env_id``, ``env_kwargs``,
     ``physics`` (``"dem"`` or ``"reduced"``: the env's ``model``), ``mean_return``,
@@ -261,27 +269,39 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     label = name if name is not None else (agent if isinstance(agent, str)
                                            else type(agent).__name__)
     k = min(num_envs, episodes)
-    venvs: dict[int, Any] = {k: make_vector_env(k, env_id=env_id, **kwargs)}
-    predictor = make_agent(agent, venvs[k], model=model, params=params)
-    _set_deterministic(predictor, deterministic, expected)
-    per_episode: list[dict[str, Any]] = []
-    trace = None
     bar = tqdm(total=episodes, desc=f"evaluate {label}", unit="ep", disable=not progress,
                leave=False)
-    try:
-        for start in range(0, episodes, k):
-            seeds = [seed + i for i in range(start, min(start + k, episodes))]
-            n = len(seeds)
-            if n not in venvs:
-                venvs[n] = make_vector_env(n, env_id=env_id, **kwargs)
-            eps, tr = _run_batch(venvs[n], predictor, seeds, record and start == 0)
-            per_episode += eps
-            trace = tr if tr is not None else trace
-            bar.update(n)
-    finally:
-        bar.close()
-        for v in venvs.values():
-            v.close()
+    if backend is not None:
+        try:
+            per_episode, trace, flags = _evaluate_on_backend(
+                agent, episodes, seed, k, bar, backend, workers, address,
+                dict(env_kwargs=kwargs, model=None if model is None else
+                     str(Path(model).resolve()), params=params, record=record, name=label,
+                     env_id=env_id, deterministic=deterministic, expected=expected))
+        finally:
+            bar.close()
+    else:
+        venvs: dict[int, Any] = {k: make_vector_env(k, env_id=env_id, **kwargs)}
+        predictor = make_agent(agent, venvs[k], model=model, params=params)
+        _set_deterministic(predictor, deterministic, expected)
+        flags = {"deterministic": bool(getattr(predictor, "deterministic", True)),
+                 "expected": bool(getattr(predictor, "expected", False))}
+        per_episode: list[dict[str, Any]] = []
+        trace = None
+        try:
+            for start in range(0, episodes, k):
+                seeds = [seed + i for i in range(start, min(start + k, episodes))]
+                n = len(seeds)
+                if n not in venvs:
+                    venvs[n] = make_vector_env(n, env_id=env_id, **kwargs)
+                eps, tr = _run_batch(venvs[n], predictor, seeds, record and start == 0)
+                per_episode += eps
+                trace = tr if tr is not None else trace
+                bar.update(n)
+        finally:
+            bar.close()
+            for v in venvs.values():
+                v.close()
     returns = [e["return"] for e in per_episode]
     mean, std, stderr = _summary(returns)
     result: dict[str, Any] = {
@@ -294,8 +314,7 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
         result["params"] = _to_jsonable(params or {})
     if model is not None:
         result["model"] = str(model)
-    result["deterministic"] = bool(getattr(predictor, "deterministic", True))
-    result["expected"] = bool(getattr(predictor, "expected", False))
+    result.update(flags)
     for m in METRICS[1:]:
         mu, sd, _ = _summary([e[m] for e in per_episode])
         result[f"mean_{m}"] = mu
@@ -307,23 +326,69 @@ def evaluate(agent: Any, episodes: int, seed: int, env_kwargs: dict[str, Any] | 
     return result
 
 
+def evaluate_batch(agent: str, episodes: int, seed: int, **kwargs: Any) -> dict[str, Any]:
+    """One task of an evaluation on a backend: :func:`evaluate` of episodes ``seed`` ..
+    ``seed + episodes - 1`` in one vector env here (``kwargs``: :func:`evaluate`'s);
+    returns their ``per_episode`` records, the ``trace`` (with ``record``) and the
+    predictor's ``deterministic`` and ``expected``."""
+    r = evaluate(agent, episodes, seed, num_envs=episodes, progress=False, **kwargs)
+    return {"per_episode": r["per_episode"], "trace": r.get("trace"),
+            "deterministic": r["deterministic"], "expected": r["expected"]}
+
+
+def _evaluate_on_backend(agent: Any, episodes: int, seed: int, k: int, bar: Any,
+                         backend: str, workers: int | None, address: str | None,
+                         kwargs: dict[str, Any]) -> tuple[list, Any, dict[str, bool]]:
+    """:func:`evaluate`'s batches of ``k`` episodes as tasks of a :mod:`jamgym.sweep`
+    backend; (per-episode records in seed order, the trace of episode 0, the flags). A
+    failed task raises (no episode is dropped silently)."""
+    from jamgym.sweep import make_backend, run_function
+
+    if not isinstance(agent, str):
+        raise TypeError(f"backend={backend!r} runs agents by name (a controller or 'ppo'), "
+                        f"got a {type(agent).__name__} object")
+    starts = list(range(0, episodes, k))
+    payloads = [{"function": "agents.evaluate:evaluate_batch",
+                 "kwargs": dict(kwargs, agent=agent, seed=seed + s,
+                                episodes=min(k, episodes - s),
+                                record=bool(kwargs["record"]) and s == 0)}
+                for s in starts]
+    parts: dict[int, dict[str, Any]] = {}
+    with make_backend(backend, workers, address) as be:
+        for i, outcome in be.map(payloads, fn=run_function):
+            if outcome["status"] != "ok":
+                raise RuntimeError(f"evaluate: the batch of seeds {seed + starts[i]}.."
+                                   f"{seed + starts[i] + payloads[i]['kwargs']['episodes'] - 1}"
+                                   f" failed on {backend!r}: {outcome['error']}\n"
+                                   f"{outcome.get('traceback', '')}")
+            parts[i] = outcome["result"]
+            bar.update(payloads[i]["kwargs"]["episodes"])
+    per_episode = [e for i in range(len(starts)) for e in parts[i]["per_episode"]]
+    flags = {"deterministic": bool(parts[0]["deterministic"]),
+             "expected": bool(parts[0]["expected"])}
+    return per_episode, parts[0]["trace"], flags
+
+
 def evaluate_agents(agents: list[Any], episodes: int, seed: int,
                     env_kwargs: dict[str, Any] | None = None, num_envs: int = 1,
                     progress: bool = True, *, model: str | None = None,
                     params: dict[str, dict[str, Any]] | None = None,
                     record: bool = False, env_id: str = "JamSegment-v0",
-                    deterministic: bool | None = None, expected: bool = False
-                    ) -> dict[str, dict[str, Any]]:
+                    deterministic: bool | None = None, expected: bool = False,
+                    backend: str | None = None, workers: int | None = None,
+                    address: str | None = None) -> dict[str, dict[str, Any]]:
     """:func:`evaluate` each agent on the same seeds; ``{name: result}`` in order.
     ``params``: controller name -> its constructor parameters; ``deterministic`` and
-    ``expected``: for ``ppo`` (see :func:`evaluate`)."""
+    ``expected``: for ``ppo``; ``backend``, ``workers``, ``address``: where the batches
+    run (see :func:`evaluate`)."""
     out: dict[str, dict[str, Any]] = {}
     for agent in agents:
         label = agent if isinstance(agent, str) else type(agent).__name__
         out[label] = evaluate(agent, episodes, seed, env_kwargs, num_envs, progress,
                               model=model, params=(params or {}).get(label), record=record,
                               name=label, env_id=env_id, deterministic=deterministic,
-                              expected=expected)
+                              expected=expected, backend=backend, workers=workers,
+                              address=address)
     return out
 
 
@@ -594,6 +659,14 @@ def _prepare(args: argparse.Namespace) -> dict[str, Any]:
     check_int("--episodes", args.episodes, 1, None)
     check_int("--num-envs", args.num_envs, 1, None)
     check_int("--seed", args.seed, 0, None)
+    if args.backend is None and (args.workers is not None or args.address is not None):
+        raise UsageError("--workers and --address need --backend local|ray|serial")
+    if args.address is not None and args.backend != "ray":
+        raise UsageError(f"--address is for --backend ray, not {args.backend!r}")
+    if args.backend is not None:
+        from agents.studies import _check_workers
+
+        _check_workers(args)
     # the training command's parsers (no torch)
     from agents.train import (
         ENV_ID,
@@ -670,7 +743,9 @@ def _run(args: argparse.Namespace) -> int:
     results = evaluate_agents(agents, args.episodes, args.seed, env_kwargs, args.num_envs,
                               progress=not args.no_progress, model=args.model, params=params,
                               record=args.plot, env_id=env_id,
-                              deterministic=args.deterministic, expected=args.expected)
+                              deterministic=args.deterministic, expected=args.expected,
+                              backend=args.backend, workers=args.workers,
+                              address=args.address)
     print(f"{env_id}: {args.episodes} episodes per agent, reset seeds {args.seed}.."
           f"{args.seed + args.episodes - 1}; mean ± std over episodes")
     trained = plan["trained_physics"]
@@ -749,11 +824,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="PPO run directory or model .zip (for --agent ppo)")
     p.add_argument("--physics", choices=["dem", "reduced"], default=None,
                    help="the segment model: dem (the DEM) or reduced (the fast reduced-order "
-                        "segment, planar envs only; uncalibrated); default: the --model "
-                        "run's, else dem")
+                        "segment, planar envs only; fitted to the DEM default); default: "
+                        "the --model run's, else dem")
     p.add_argument("--episodes", type=int, default=10, help="episodes per agent")
     p.add_argument("--seed", type=int, default=0, help="reset seed of episode 0 (i: seed+i)")
-    p.add_argument("--num-envs", type=int, default=1, help="episodes run in parallel")
+    p.add_argument("--num-envs", type=int, default=1,
+                   help="episodes run in parallel (with --backend: episodes per task)")
+    p.add_argument("--backend", choices=("local", "ray", "serial"), default=None,
+                   help="spread the batches of --num-envs episodes over the sweep backends: "
+                        "local processes, a Ray cluster, or this process (default: none, "
+                        "the batches run here on the Numba threads); the same results")
+    p.add_argument("--workers", type=int, default=None,
+                   help="with --backend: worker processes (local) or CPUs of a local Ray "
+                        "instance (default: all cores)")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: the cluster's address ('auto' or host:port)")
     p.add_argument("--out", default="out/evaluate",
                    help="output folder (results.json, results.csv, episodes.csv, plots)")
     p.add_argument("--env-kwargs", default=None,

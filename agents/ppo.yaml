@@ -51,6 +51,10 @@ default:
   residual: null
   residual_scale: 0.3
   residual_params: {}
+  # env steps at the start of a run whose updates train only the value function (the
+  # actor's weights and log std frozen): for fine-tuning a policy (--init-from) whose value
+  # function learnt other returns (another physics); 0: none
+  value_warmup_steps: 0
 
 # Budget: the DEM physics is slow (~9 control steps/s per core for the default segment,
 # ~17/s on 2 cores with the native vector env), so the default run is 50k env steps: about

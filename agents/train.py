@@ -88,7 +88,8 @@ REDUCED_ENV_IDS = ("JamSegment-v0", "JamSegment-v1")
 NOISE_STREAM = 0x5EED
 #: hyperparameters added after runs were saved without them, with the value that keeps
 #: such a run's behaviour when it is resumed
-_ADDED_KEYS: dict[str, Any] = {"eval_deterministic": True, "eval_expected": False}
+_ADDED_KEYS: dict[str, Any] = {"eval_deterministic": True, "eval_expected": False,
+                               "value_warmup_steps": 0}
 #: resumed runs reseed their envs above this (disjoint from training and evaluation seeds)
 RESUME_SEED_BASE = 2**32
 #: the most envs an evaluation steps at once (more episodes run several per env)
@@ -237,6 +238,7 @@ def _spec() -> dict[str, Any]:
         "residual_params": _check_params,
         "eval_deterministic": _check_bool,
         "eval_expected": _check_bool,
+        "value_warmup_steps": integer(0),
     }
 
 
@@ -739,6 +741,12 @@ def _plan_resume(resume, timesteps, given: dict[str, Any]) -> _Plan:
 
 
 # ====================================================================== callbacks
+#: the parameters of SB3's ``ActorCriticPolicy`` that belong to the value function (not
+#: frozen by the value warm-up); every other one (the actor's layers, ``action_net``,
+#: ``log_std``) is
+_VALUE_PARAMS = ("mlp_extractor.value_net.", "value_net.", "vf_features_extractor.")
+
+
 @functools.cache
 def _run_callback_class() -> type:
     """The training callback (defined lazily: it subclasses SB3's ``BaseCallback``)."""
@@ -787,6 +795,13 @@ def _run_callback_class() -> type:
                 self.evaluate()
             if self._due(t, self.last_ckpt or 0, self.plan.hp["checkpoint_freq"]):
                 self.checkpoint()
+
+        def _on_rollout_end(self) -> None:
+            # value warm-up: the update after this rollout trains the value function only
+            freeze = self.num_timesteps <= self.plan.hp["value_warmup_steps"]
+            for name, p in self.model.policy.named_parameters():
+                if not name.startswith(_VALUE_PARAMS):
+                    p.requires_grad_(not freeze)
 
         def _on_step(self) -> bool:
             for info in self.locals.get("infos", ()):

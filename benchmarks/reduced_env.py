@@ -13,8 +13,12 @@ is reported (all are listed), as wall and CPU (process) time. Reported: env step
 each, and the ratio reduced / DEM.
 
 ``--vector N``: also the native vector env of the reduced model with N sub-envs
-(``gymnasium.make_vec``), timed over ``--vector-steps`` steps at 1 and at
-``--vector-threads`` threads (all envs' steps per s).
+(``gymnasium.make_vec``) at 1 and at ``--vector-threads`` threads, against the single
+reduced env, all driven by the same kind of actions (sub-env ``i``: the piecewise-constant
+sequence of seed ``seed + i``). The three alternate in ``--vector-trials`` trials of
+``--vector-steps`` control steps each (a shared machine's load changes from second to
+second); the best and the median trial of each are reported (all envs' steps per s) and
+the vector envs' ratios to the single env.
 
 The reduced env runs its own parameters (calibrated on the DEM default for the registered
 config); this measures speed only.
@@ -75,7 +79,10 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--vector", type=int, default=0,
                     help="also the reduced native vector env with N sub-envs (0: skip)")
-    ap.add_argument("--vector-steps", type=int, default=500, help="timed vector steps (500)")
+    ap.add_argument("--vector-steps", type=int, default=100,
+                    help="control steps per vector trial (100)")
+    ap.add_argument("--vector-trials", type=int, default=12,
+                    help="alternating trials of each layout (12)")
     ap.add_argument("--vector-threads", type=int, default=2, help="threads of the 2nd timing")
     ap.add_argument("--out", help="write the JSON here too")
     a = ap.parse_args(argv)
@@ -123,25 +130,42 @@ def main(argv: list[str] | None = None) -> dict:
     for e in envs.values():
         e.close()
     if a.vector > 0:
-        vec = {}
-        venv = gymnasium.make_vec(a.env, num_envs=a.vector, model="reduced")
-        rng = np.random.default_rng(a.seed)
-        batch = rng.random((a.warmup + a.vector_steps, a.vector, 2)).astype(np.float32)
-        for threads in sorted({1, a.vector_threads}):
-            numba.set_num_threads(threads)
-            venv.reset(seed=a.seed)
-            for b in batch[:a.warmup]:
-                venv.step(b)
-            t0 = time.perf_counter()
-            for b in batch[a.warmup:]:
-                venv.step(b)
-            wall = time.perf_counter() - t0
-            vec[str(threads)] = {"wall_s": wall,
-                                 "steps_per_s": a.vector * a.vector_steps / wall}
-        venv.close()
+        n, steps, trials = a.vector, a.vector_steps, a.vector_trials
+        acts = np.stack([_actions(a.warmup + steps * trials, a.seed + i) for i in range(n)],
+                        axis=1)
+        single = gymnasium.make(a.env, model="reduced").unwrapped
+        venv = gymnasium.make_vec(a.env, num_envs=n, model="reduced")
+        layouts = {"single_env": (single, 1, 1), "vector_1_thread": (venv, n, 1),
+                   f"vector_{a.vector_threads}_threads": (venv, n, a.vector_threads)}
+        single.reset(seed=a.seed)
+        venv.reset(seed=a.seed)
+        for b in acts[:a.warmup]:
+            single.step(b[0])
+            venv.step(b)
+        rates: dict[str, list[float]] = {k: [] for k in layouts}
+        ep = [0]
+        for t in range(trials):
+            block = acts[a.warmup + t * steps:a.warmup + (t + 1) * steps]
+            for name, (env, k, threads) in layouts.items():
+                numba.set_num_threads(threads)
+                t0 = time.perf_counter()
+                if k == 1:
+                    _time_steps(env, block[:, 0], a.seed, ep)
+                else:
+                    for b in block:
+                        env.step(b)
+                rates[name].append(k * steps / (time.perf_counter() - t0))
         numba.set_num_threads(1)
-        out["vector_reduced"] = {"num_envs": a.vector, "timed_steps": a.vector_steps,
-                                 "by_threads": vec}
+        single.close()
+        venv.close()
+        best = {k: max(v) for k, v in rates.items()}
+        med = {k: float(np.median(v)) for k, v in rates.items()}
+        out["vector_reduced"] = {
+            "num_envs": n, "steps_per_trial": steps, "trials": trials,
+            "best_steps_per_s": best, "median_steps_per_s": med,
+            "ratio_to_single_env_best": {k: best[k] / best["single_env"] for k in best},
+            "ratio_to_single_env_median": {k: med[k] / med["single_env"] for k in med},
+            "trials_steps_per_s": rates}
     text = json.dumps(out, indent=2)
     print(text)
     if a.out:

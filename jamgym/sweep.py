@@ -368,6 +368,32 @@ def run_task(payload: Mapping, threads: int | None = 1) -> dict:
     return out
 
 
+def run_function(payload: Mapping, threads: int | None = 1) -> dict:
+    """Run ``payload["function"]`` (``"module:name"``, importable in the worker) on
+    ``payload["kwargs"]`` and return its outcome as :func:`run_task` does; never raises.
+
+    ``{"status": "ok", "result": value}`` (the function's return value, as it is: it
+    must pickle) or ``{"status": "failed", "error": ..., "traceback": ...}``, with
+    ``wall_time``, ``host`` and ``pid``. Lets the backends run other work than
+    measurements (``jamgym evaluate --backend``: batches of episodes)."""
+    t0 = time.perf_counter()
+    info = {"host": socket.gethostname(), "pid": os.getpid()}
+    try:
+        if threads is not None:
+            import numba
+
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+        module, _, name = str(payload["function"]).partition(":")
+        fn = getattr(importlib.import_module(module), name)
+        out = {"status": "ok", "result": fn(**dict(payload["kwargs"]))}
+    except Exception as err:  # noqa: BLE001 - reported to the caller
+        out = {"status": "failed", "error": f"{type(err).__name__}: {err}",
+               "traceback": traceback.format_exc(limit=8)}
+    out["wall_time"] = time.perf_counter() - t0
+    out.update(info)
+    return out
+
+
 # ---------------------------------------------------------------------- cache
 class Cache:
     """One JSON file per task key under ``root`` (written atomically)."""
@@ -428,10 +454,13 @@ class SerialBackend:
     def close(self) -> None:
         """Nothing to release."""
 
-    def map(self, payloads: Sequence[Mapping]) -> Iterator[tuple[int, dict]]:
-        """Yield ``(i, outcome)`` for each payload as it finishes."""
+    def map(self, payloads: Sequence[Mapping], fn: Callable | None = None
+            ) -> Iterator[tuple[int, dict]]:
+        """Yield ``(i, outcome)`` for each payload as it finishes (``fn``: the task
+        runner, :func:`run_task` by default, or :func:`run_function`)."""
+        fn = run_task if fn is None else fn
         for i, p in enumerate(payloads):
-            yield i, run_task(p, threads=None)
+            yield i, fn(p, threads=None)
 
 
 def _worker_died(err: BaseException) -> dict:
@@ -491,11 +520,14 @@ class LocalBackend:
         for k in range(self.workers):
             self._drop(k, kill=kill)
 
-    def map(self, payloads: Sequence[Mapping]) -> Iterator[tuple[int, dict]]:
-        """Yield ``(i, outcome)`` for each payload as it finishes (any order)."""
+    def map(self, payloads: Sequence[Mapping], fn: Callable | None = None
+            ) -> Iterator[tuple[int, dict]]:
+        """Yield ``(i, outcome)`` for each payload as it finishes (any order; ``fn``: the
+        task runner, :func:`run_task` by default, or :func:`run_function`)."""
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
+        fn = run_task if fn is None else fn
         todo = list(range(len(payloads)))[::-1]
         running: dict = {}  # future -> (slot, index)
         free = list(range(self.workers))[::-1]
@@ -506,10 +538,10 @@ class LocalBackend:
                     k = free.pop()
                     i = todo.pop()
                     try:
-                        fut = self._executor(k).submit(run_task, payloads[i])
+                        fut = self._executor(k).submit(fn, payloads[i])
                     except BrokenProcessPool:
                         self._drop(k)
-                        fut = self._executor(k).submit(run_task, payloads[i])
+                        fut = self._executor(k).submit(fn, payloads[i])
                     running[fut] = (k, i)
                 done, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for fut in done:
@@ -556,7 +588,7 @@ class RayBackend:
                 ray.init(address=address, **kw)
             self._started = True
         self.workers = int(ray.cluster_resources().get("CPU", 1))
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        self._remotes: dict = {}  # task runner -> its Ray remote function
 
     def __enter__(self) -> RayBackend:
         return self
@@ -570,10 +602,16 @@ class RayBackend:
             self._ray.shutdown()
         self._started = False
 
-    def map(self, payloads: Sequence[Mapping]) -> Iterator[tuple[int, dict]]:
-        """Yield ``(i, outcome)`` for each payload as it finishes (any order)."""
+    def map(self, payloads: Sequence[Mapping], fn: Callable | None = None
+            ) -> Iterator[tuple[int, dict]]:
+        """Yield ``(i, outcome)`` for each payload as it finishes (any order; ``fn``: the
+        task runner, :func:`run_task` by default, or :func:`run_function`)."""
         ray = self._ray
-        refs = {self._remote.remote(dict(p)): i for i, p in enumerate(payloads)}
+        fn = run_task if fn is None else fn
+        if fn not in self._remotes:
+            self._remotes[fn] = ray.remote(num_cpus=1, max_retries=0)(fn)
+        remote = self._remotes[fn]
+        refs = {remote.remote(dict(p)): i for i, p in enumerate(payloads)}
         try:
             while refs:
                 done, _ = ray.wait(list(refs), num_returns=1)

@@ -1,10 +1,17 @@
 """The reduced model ranks the baseline controllers as the DEM does (issue 21, item 4).
 
 DEM side: the shipped per-episode results of ``jamgym evaluate --env JamSegment-v1
---agent all --episodes 50 --seed 20000`` (``docs/results/v1_baselines/episodes.csv``),
-their first 20 seeds. Reduced side: the same controllers, built the same way (each
-calibrates its feed-forward from its own env), on ``JamSegment-v1`` with
-``model="reduced"``, the same 20 seeds.
+--agent all --episodes 50 --seed 20000`` (``docs/results/v1_baselines/episodes.csv``;
+v0: ``docs/results/v0_baselines``), their first 20 seeds. Reduced side: the same
+controllers, built the same way (each calibrates its feed-forward from its own env), on
+the same env with ``model="reduced"``, the same 20 seeds.
+
+On v0 the ranking is not met (Spearman 0.5, measured 2026-12-25): the reduced model was
+fitted on v1, whose start sleeve is compacted by a vacuum cycle; v0's is not, and the
+DEM's uncompacted vented sleeve gives way under the payload about 3.6 times as far
+(never-jam's largest payload deflection, mean of seeds 20000-20049 on the DEM and
+20000-20019 on the reduced model: 0.21 L against 0.058 L; on
+v1 0.110 against 0.127), so never-jam and open-loop rank too high on the reduced model.
 """
 
 from __future__ import annotations
@@ -18,7 +25,8 @@ import pytest
 from agents.evaluate import evaluate
 
 ROOT = Path(__file__).resolve().parents[2]
-DEM_EPISODES = ROOT / "docs" / "results" / "v1_baselines" / "episodes.csv"
+DEM_EPISODES = {env: ROOT / "docs" / "results" / f"{v}_baselines" / "episodes.csv"
+                for env, v in (("JamSegment-v1", "v1"), ("JamSegment-v0", "v0"))}
 SEEDS = range(20000, 20020)
 
 
@@ -36,8 +44,8 @@ def test_spearman_of_known_orders():
     assert spearman([1, 2, 3, 4, 5], [2, 1, 3, 4, 5]) == pytest.approx(0.9)
 
 
-def dem_means() -> dict[str, float]:
-    rows = list(csv.DictReader(DEM_EPISODES.open()))
+def dem_means(env_id: str) -> dict[str, float]:
+    rows = list(csv.DictReader(DEM_EPISODES[env_id].open()))
     out: dict[str, list[float]] = {}
     for r in rows:
         if int(r["seed"]) in SEEDS:
@@ -47,12 +55,20 @@ def dem_means() -> dict[str, float]:
 
 
 @pytest.mark.slow
-def test_baselines_rank_the_same_under_both_models():
-    dem = dem_means()
+@pytest.mark.parametrize("env_id", [
+    "JamSegment-v1",
+    pytest.param("JamSegment-v0", marks=pytest.mark.xfail(
+        strict=True, reason="issue 21 item 4 not met on v0: Spearman 0.5 (DEM / reduced: "
+        "always-jam -12.13 / -9.52, bang-bang -8.91 / -9.32, never-jam -9.52 / -5.49, "
+        "open-loop -10.57 / -6.84, pid -6.94 / -5.98); the model has no uncompacted "
+        "vented sleeve (module docstring)")),
+])
+def test_baselines_rank_the_same_under_both_models(env_id):
+    dem = dem_means(env_id)
     agents = sorted(dem)
     assert len(agents) == 5
     red = {a: evaluate(a, len(SEEDS), SEEDS[0], env_kwargs={"model": "reduced"},
-                       env_id="JamSegment-v1", num_envs=20, progress=False)["mean_return"]
+                       env_id=env_id, num_envs=20, progress=False)["mean_return"]
            for a in agents}
     rho = spearman([dem[a] for a in agents], [red[a] for a in agents])
     table = ", ".join(f"{a} {dem[a]:.2f} / {red[a]:.2f}" for a in agents)

@@ -69,3 +69,27 @@ def test_a_run_starts_from_another_runs_policy(tmp_path):
         _run(tmp_path, "b", init_from=tmp_path)
     with pytest.raises(TrainConfigError, match="init_from cannot be given with resume"):
         train(resume=src, timesteps=128, init_from=src)
+
+
+def test_value_warmup_trains_the_value_function_only(tmp_path):
+    """``value_warmup_steps``: the updates of the first steps leave the actor (its layers,
+    ``action_net`` and ``log_std``) exactly as the source had it and train the value
+    function; after the warm-up both learn."""
+    src = _run(tmp_path, "src", eval_freq=0)
+    want = PPO.load(src / "last_model.zip").policy.state_dict()
+
+    def trained(name, warmup, timesteps):
+        run = _run(tmp_path, name, seed=2, init_from=src, eval_freq=0, timesteps=timesteps,
+                   hyperparams={**HP, "value_warmup_steps": warmup})
+        return PPO.load(run / "last_model.zip").policy.state_dict()
+
+    def changed(got):
+        return {k for k in want if not torch.equal(got[k], want[k])}
+
+    value = {k for k in want if k.startswith(("mlp_extractor.value_net.", "value_net."))}
+    assert value and "log_std" in want
+    assert changed(trained("warm", 64, 64)) == value  # one update (64 steps), value only
+    assert changed(trained("cold", 0, 64)) == set(want)  # without: everything moves
+    assert changed(trained("after", 64, 128)) == set(want)  # the second update: the actor too
+    with pytest.raises(TrainConfigError, match=r"value_warmup_steps=-1 is outside"):
+        _run(tmp_path, "bad", hyperparams={**HP, "value_warmup_steps": -1})
