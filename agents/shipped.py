@@ -144,6 +144,7 @@ def check(model_dir: str | Path, *, fingerprint: bool = True) -> list[str]:
 
     import jamgym  # noqa: F401  (registers the env ids)
     from agents.train import (
+        _ADDED_KEYS,
         env_kwargs_of,
         env_spaces_of,
         policy_spaces,
@@ -165,7 +166,8 @@ def check(model_dir: str | Path, *, fingerprint: bool = True) -> list[str]:
     hp_file = meta.get("hyperparams_file")
     source = "agents/ppo.yaml" + (f" with {hp_file}" if hp_file else "")
     now = resolve_hyperparams(ROOT / hp_file if hp_file else None, env_id=env_id)
-    trained = dict(cfg.get("hyperparams") or {})
+    # keys added since the model was trained take the values that keep its behaviour
+    trained = {**_ADDED_KEYS, **dict(cfg.get("hyperparams") or {})}
     for key in sorted(set(now) | set(trained)):
         if key in ("n_timesteps",):  # the budget, not the algorithm
             continue
