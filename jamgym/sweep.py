@@ -340,6 +340,26 @@ def _valid_entry(entry: Any) -> bool:
     return out.get("status") == "failed" and isinstance(out.get("error"), str)
 
 
+def _guarded(work: Callable[[], dict], threads: int | None) -> dict:
+    """``{"status": "ok", **work()}``, or ``{"status": "failed", "error", "traceback"}`` if
+    it raises; with ``wall_time`` (s), ``host`` and ``pid``. ``threads``: Numba threads set
+    first (None: as they are)."""
+    t0 = time.perf_counter()
+    info = {"host": socket.gethostname(), "pid": os.getpid()}
+    try:
+        if threads is not None:
+            import numba
+
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+        out = {"status": "ok", **work()}
+    except Exception as err:  # noqa: BLE001 - every failure is recorded, the caller goes on
+        out = {"status": "failed", "error": f"{type(err).__name__}: {err}",
+               "traceback": traceback.format_exc(limit=8)}
+    out["wall_time"] = time.perf_counter() - t0
+    out.update(info)
+    return out
+
+
 def run_task(payload: Mapping, threads: int | None = 1) -> dict:
     """Run one task (a :meth:`Task.payload`) and return its outcome; never raises.
 
@@ -348,24 +368,14 @@ def run_task(payload: Mapping, threads: int | None = 1) -> dict:
     ``wall_time`` (s), ``host`` and ``pid``. ``threads``: Numba threads for the task
     (1: the backends run one task per core).
     """
-    t0 = time.perf_counter()
-    info = {"host": socket.gethostname(), "pid": os.getpid()}
-    try:
-        if threads is not None:
-            import numba
-
-            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    def work() -> dict:
         cfg = SegmentConfig(**payload["config"])
         fn = _resolve_measure(payload["measure"])
         flat, detail = fn(cfg, float(payload["vacuum"]), int(payload["seed"]),
                           **dict(payload["kwargs"]))
-        out = {"status": "ok", "result": _jsonable(flat), "detail": _jsonable(detail)}
-    except Exception as err:  # noqa: BLE001 - every failure is recorded, the sweep goes on
-        out = {"status": "failed", "error": f"{type(err).__name__}: {err}",
-               "traceback": traceback.format_exc(limit=8)}
-    out["wall_time"] = time.perf_counter() - t0
-    out.update(info)
-    return out
+        return {"result": _jsonable(flat), "detail": _jsonable(detail)}
+
+    return _guarded(work, threads)
 
 
 def run_function(payload: Mapping, threads: int | None = 1) -> dict:
@@ -376,22 +386,12 @@ def run_function(payload: Mapping, threads: int | None = 1) -> dict:
     must pickle) or ``{"status": "failed", "error": ..., "traceback": ...}``, with
     ``wall_time``, ``host`` and ``pid``. Lets the backends run other work than
     measurements (``jamgym evaluate --backend``: batches of episodes)."""
-    t0 = time.perf_counter()
-    info = {"host": socket.gethostname(), "pid": os.getpid()}
-    try:
-        if threads is not None:
-            import numba
-
-            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    def work() -> dict:
         module, _, name = str(payload["function"]).partition(":")
         fn = getattr(importlib.import_module(module), name)
-        out = {"status": "ok", "result": fn(**dict(payload["kwargs"]))}
-    except Exception as err:  # noqa: BLE001 - reported to the caller
-        out = {"status": "failed", "error": f"{type(err).__name__}: {err}",
-               "traceback": traceback.format_exc(limit=8)}
-    out["wall_time"] = time.perf_counter() - t0
-    out.update(info)
-    return out
+        return {"result": fn(**dict(payload["kwargs"]))}
+
+    return _guarded(work, threads)
 
 
 # ---------------------------------------------------------------------- cache
