@@ -241,8 +241,6 @@ def record_dem_reference(env_id: str, seeds: Iterable[int], out: str | os.PathLi
     :func:`random_actions`, and the static shapes of :data:`STATIC_FRACTIONS`, and write
     them to ``out`` (``.npz``; refused if it exists). ``episodes``: records already made
     (by this function on this machine), not run again."""
-    from concurrent.futures import ProcessPoolExecutor
-
     from tqdm.auto import tqdm
 
     out = _check_out(out, "remove it first (it is the reference data)")
@@ -256,13 +254,25 @@ def record_dem_reference(env_id: str, seeds: Iterable[int], out: str | os.PathLi
         for s in tqdm(todo, desc=f"DEM {env_id}", disable=not progress):
             recs[s] = _dem_episode(env_id, s)
         shapes = [_dem_static(env_id, f) for f in fracs]
-    else:
-        with ProcessPoolExecutor(workers) as ex:
-            jobs = ex.map(_dem_static, [env_id] * len(fracs), fracs)
-            for r in tqdm(ex.map(_dem_episode, [env_id] * len(todo), todo),
-                          total=len(todo), desc=f"DEM {env_id}", disable=not progress):
-                recs[r["seed"]] = r
-            shapes = list(jobs)
+    else:  # jamgym.sweep's local backend: spawned workers, one Numba thread each
+        from jamgym.sweep import make_backend, run_function
+
+        payloads = [{"function": "envs.fidelity:_dem_static",
+                     "kwargs": {"env_id": env_id, "fraction": f}} for f in fracs]
+        payloads += [{"function": "envs.fidelity:_dem_episode",
+                      "kwargs": {"env_id": env_id, "seed": s}} for s in todo]
+        results: list[Any] = [None] * len(payloads)
+        with make_backend("local", workers) as be:
+            for i, outcome in tqdm(be.map(payloads, fn=run_function), total=len(payloads),
+                                   desc=f"DEM {env_id}", disable=not progress):
+                if outcome["status"] != "ok":
+                    raise RuntimeError(f"record_dem_reference: {payloads[i]['function']}"
+                                       f"({payloads[i]['kwargs']}) failed: "
+                                       f"{outcome['error']}\n{outcome.get('traceback', '')}")
+                results[i] = outcome["result"]
+        shapes = results[:len(fracs)]
+        for r in results[len(fracs):]:
+            recs[r["seed"]] = r
     wall = time.perf_counter() - t0
     _write(out, env_id, [recs[s] for s in seeds], dict(zip(fracs, shapes, strict=True)),
            wall)
