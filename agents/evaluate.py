@@ -342,7 +342,7 @@ def _evaluate_on_backend(agent: Any, episodes: int, seed: int, k: int, bar: Any,
     """:func:`evaluate`'s batches of ``k`` episodes as tasks of a :mod:`jamgym.sweep`
     backend; (per-episode records in seed order, the trace of episode 0, the flags). A
     failed task raises (no episode is dropped silently)."""
-    from jamgym.sweep import make_backend, run_function
+    from jamgym.sweep import TaskFailed, map_functions
 
     if not isinstance(agent, str):
         raise TypeError(f"backend={backend!r} runs agents by name (a controller or 'ppo'), "
@@ -354,15 +354,16 @@ def _evaluate_on_backend(agent: Any, episodes: int, seed: int, k: int, bar: Any,
                                 record=bool(kwargs["record"]) and s == 0)}
                 for s in starts]
     parts: dict[int, dict[str, Any]] = {}
-    with make_backend(backend, workers, address) as be:
-        for i, outcome in be.map(payloads, fn=run_function):
-            if outcome["status"] != "ok":
-                raise RuntimeError(f"evaluate: the batch of seeds {seed + starts[i]}.."
-                                   f"{seed + starts[i] + payloads[i]['kwargs']['episodes'] - 1}"
-                                   f" failed on {backend!r}: {outcome['error']}\n"
-                                   f"{outcome.get('traceback', '')}")
-            parts[i] = outcome["result"]
+    try:
+        for i, result in map_functions(payloads, backend, workers, address):
+            parts[i] = result
             bar.update(payloads[i]["kwargs"]["episodes"])
+    except TaskFailed as err:
+        i, out = err.index, err.outcome
+        raise RuntimeError(f"evaluate: the batch of seeds {seed + starts[i]}.."
+                           f"{seed + starts[i] + payloads[i]['kwargs']['episodes'] - 1}"
+                           f" failed on {backend!r}: {out['error']}\n"
+                           f"{out.get('traceback', '')}") from None
     per_episode = [e for i in range(len(starts)) for e in parts[i]["per_episode"]]
     flags = {"deterministic": bool(parts[0]["deterministic"]),
              "expected": bool(parts[0]["expected"])}

@@ -255,21 +255,16 @@ def record_dem_reference(env_id: str, seeds: Iterable[int], out: str | os.PathLi
             recs[s] = _dem_episode(env_id, s)
         shapes = [_dem_static(env_id, f) for f in fracs]
     else:  # jamgym.sweep's local backend: spawned workers, one Numba thread each
-        from jamgym.sweep import make_backend, run_function
+        from jamgym.sweep import map_functions
 
         payloads = [{"function": "envs.fidelity:_dem_static",
                      "kwargs": {"env_id": env_id, "fraction": f}} for f in fracs]
         payloads += [{"function": "envs.fidelity:_dem_episode",
                       "kwargs": {"env_id": env_id, "seed": s}} for s in todo]
         results: list[Any] = [None] * len(payloads)
-        with make_backend("local", workers) as be:
-            for i, outcome in tqdm(be.map(payloads, fn=run_function), total=len(payloads),
-                                   desc=f"DEM {env_id}", disable=not progress):
-                if outcome["status"] != "ok":
-                    raise RuntimeError(f"record_dem_reference: {payloads[i]['function']}"
-                                       f"({payloads[i]['kwargs']}) failed: "
-                                       f"{outcome['error']}\n{outcome.get('traceback', '')}")
-                results[i] = outcome["result"]
+        for i, result in tqdm(map_functions(payloads, "local", workers), total=len(payloads),
+                              desc=f"DEM {env_id}", disable=not progress):
+            results[i] = result
         shapes = results[:len(fracs)]
         for r in results[len(fracs):]:
             recs[r["seed"]] = r

@@ -394,6 +394,30 @@ def run_function(payload: Mapping, threads: int | None = 1) -> dict:
     return _guarded(work, threads)
 
 
+class TaskFailed(RuntimeError):
+    """A :func:`map_functions` payload failed: ``index`` (into the payloads), ``outcome``
+    (:func:`run_function`'s, with ``error`` and ``traceback``) and ``backend``."""
+
+    def __init__(self, index: int, payload: Mapping, outcome: Mapping, backend: str) -> None:
+        self.index, self.outcome, self.backend = index, dict(outcome), backend
+        super().__init__(f"{payload['function']}({dict(payload['kwargs'])}) failed on "
+                         f"{backend!r}: {outcome['error']}\n{outcome.get('traceback', '')}")
+
+
+def map_functions(payloads: Sequence[Mapping], backend: str = "local",
+                  workers: int | None = None, address: str | None = None
+                  ) -> Iterator[tuple[int, Any]]:
+    """Run :func:`run_function` payloads on a backend (:func:`make_backend`); yield
+    ``(i, result)`` as each finishes (any order). A failed payload raises
+    :class:`TaskFailed` (its function, arguments and the worker's traceback): nothing is
+    dropped."""
+    with make_backend(backend, workers, address) as be:
+        for i, outcome in be.map(payloads, fn=run_function):
+            if outcome["status"] != "ok":
+                raise TaskFailed(i, payloads[i], outcome, backend)
+            yield i, outcome["result"]
+
+
 # ---------------------------------------------------------------------- cache
 class Cache:
     """One JSON file per task key under ``root`` (written atomically)."""
