@@ -14,6 +14,7 @@ Example::
 
     jamgym calibrate --dim 2 --workers 1 --out out/calibrate
     cp out/calibrate/reduced_2d.json jamgym/data/    # ship it
+    jamgym calibrate --dim 3 --workers 2 --out out/calibrate3d   # the 3D default
 """
 
 from __future__ import annotations
@@ -29,13 +30,15 @@ OUTPUTS = ("reduced_2d.json", "cal_stiffness.png", "cal_deflection.png", "cal_lo
            "cal_shortening_sag.png", "cal_vibration.png")
 
 
+def outputs(dim: int) -> tuple[str, ...]:
+    """The files of a ``--dim`` run."""
+    return (f"reduced_{dim}d.json",) + OUTPUTS[1:]
+
+
 def _prepare(args: argparse.Namespace) -> dict:
     from agents.studies import _check_workers
     from jamgym._checks import check_int
 
-    if args.dim != 2:
-        raise UsageError(f"--dim {args.dim}: only the planar reduced model (--dim 2) is "
-                         "built so far; the 3D calibration is not")
     check_int("--seed", args.seed, 0, None)
     _check_workers(args)
     points = records = None
@@ -47,7 +50,7 @@ def _prepare(args: argparse.Namespace) -> dict:
             records = load_calibration(args.dim).get("records")
         except (OSError, ValueError) as err:
             raise UsageError(f"--dem shipped: {err}") from None
-    prepare_out(args.out, OUTPUTS, overwrite=args.overwrite)
+    prepare_out(args.out, outputs(args.dim), overwrite=args.overwrite)
     return {"points": points, "records": records}
 
 
@@ -81,7 +84,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("calibrate", help="fit the reduced-order segment to DEM protocols "
                        "(cached, resumable)", description=__doc__.split("\n\n")[0])
     p.add_argument("--dim", type=int, choices=(2, 3), default=2,
-                   help="2: the planar default (3: not built yet)")
+                   help="2: the planar default; 3: the 3D default (SegmentConfig(dim=3))")
     p.add_argument("--out", default="out/calibrate", help="output folder")
     p.add_argument("--seed", type=int, default=0,
                    help="packing seed of the DEM runs beyond the committed multi-seed data")

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""Speed benchmark: env steps/s of ``JamSegment-v1`` with ``model="reduced"`` against the
-DEM env (``model="dem"``), in the same process, one Numba thread.
+"""Speed benchmark: env steps/s of ``JamSegment-v1`` (or ``--env``) with
+``model="reduced"`` against the DEM env (``model="dem"``), in the same process, one Numba
+thread.
 
 Each env (``gymnasium.make("JamSegment-v1", model=...)``, default arguments) is built, reset
 and stepped ``--warmup`` control steps (untimed: Numba compile and caches), then stepped
@@ -25,6 +26,7 @@ config); this measures speed only.
 
 usage:
     python benchmarks/reduced_env.py
+    python benchmarks/reduced_env.py --env JamSegment3D-v0 --dem-steps 10 --reduced-steps 1000
     python benchmarks/reduced_env.py --dem-steps 20 --reduced-steps 2000 --repeats 3 \\
         --out benchmarks/out/reduced_env.json
 """
@@ -44,14 +46,14 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))  # the repository root, for the envs package
 
 
-def _actions(n: int, seed: int) -> np.ndarray:
-    """``n`` random actions in [0, 1]^2, piecewise constant (held 5-20 steps each)."""
+def _actions(n: int, seed: int, size: int = 2) -> np.ndarray:
+    """``n`` random actions in [0, 1]^size, piecewise constant (held 5-20 steps each)."""
     rng = np.random.default_rng(seed)
-    out = np.empty((n, 2), np.float32)
+    out = np.empty((n, size), np.float32)
     k = 0
     while k < n:
         hold = int(rng.integers(5, 21))
-        out[k:k + hold] = rng.random(2)
+        out[k:k + hold] = rng.random(size)
         k += hold
     return out
 
@@ -70,7 +72,8 @@ def _time_steps(env, actions: np.ndarray, seed: int, episode: list[int]) -> tupl
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--env", default="JamSegment-v1", choices=("JamSegment-v0", "JamSegment-v1"))
+    ap.add_argument("--env", default="JamSegment-v1",
+                    choices=("JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0"))
     ap.add_argument("--dem-steps", type=int, default=20, help="timed DEM control steps (20)")
     ap.add_argument("--reduced-steps", type=int, default=2000,
                     help="timed reduced control steps (2000)")
@@ -99,7 +102,8 @@ def main(argv: list[str] | None = None) -> dict:
         envs[model] = gymnasium.make(a.env, model=model).unwrapped
         build[model] = time.perf_counter() - t0
     steps = {"dem": a.dem_steps, "reduced": a.reduced_steps}
-    acts = {m: _actions(a.warmup + n, a.seed) for m, n in steps.items()}
+    size = envs["dem"].action_space.shape[0]
+    acts = {m: _actions(a.warmup + n, a.seed, size) for m, n in steps.items()}
     episodes = {m: [0] for m in steps}
     for m, e in envs.items():
         e.reset(seed=a.seed)
@@ -131,8 +135,8 @@ def main(argv: list[str] | None = None) -> dict:
         e.close()
     if a.vector > 0:
         n, steps, trials = a.vector, a.vector_steps, a.vector_trials
-        acts = np.stack([_actions(a.warmup + steps * trials, a.seed + i) for i in range(n)],
-                        axis=1)
+        acts = np.stack([_actions(a.warmup + steps * trials, a.seed + i, size)
+                         for i in range(n)], axis=1)
         single = gymnasium.make(a.env, model="reduced").unwrapped
         venv = gymnasium.make_vec(a.env, num_envs=n, model="reduced")
         layouts = {"single_env": (single, 1, 1), "vector_1_thread": (venv, n, 1),

@@ -188,9 +188,15 @@ def static_shape(env, fraction: float) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ the DEM reference
+def reference_command(env_id: str) -> str:
+    """The command that regenerates the shipped DEM reference of ``env_id``."""
+    return f"python -m envs.fidelity record --env {env_id} --workers 2"
+
+
 def reference_path(env_id: str = "JamSegment-v1") -> Path:
     """The shipped DEM reference of ``env_id``."""
-    name = {"JamSegment-v1": "fidelity_v1.npz", "JamSegment-v0": "fidelity_v0.npz"}
+    name = {"JamSegment-v1": "fidelity_v1.npz", "JamSegment-v0": "fidelity_v0.npz",
+            "JamSegment3D-v0": "fidelity_3d.npz"}
     if env_id not in name:
         raise ValueError(f"no DEM fidelity reference for env_id={env_id!r} (valid: "
                          f"{sorted(name)})")
@@ -293,7 +299,7 @@ def _write(out: Path, env_id: str, recs: list[dict], shapes: dict[float, np.ndar
             "static_fractions": list(shapes),
             "unstable": [r["unstable"] for r in recs],
             "returns": [r["return"] for r in recs], "hold_range": list(HOLD_RANGE),
-            "command": REFERENCE_COMMAND, "code_commit": _git_commit(),
+            "command": reference_command(env_id), "code_commit": _git_commit(),
             "machine": machine(), "wall_s": round(wall, 1),
             "date": time.strftime("%Y-%m-%d")}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
@@ -415,7 +421,13 @@ def fit_reduced(env_id: str, refs: dict[int, dict], fields: Sequence[str] = FIT_
     from jamgym import SimulationError
     from jamgym.calibrate import calibrated_config
 
-    base = calibrated_config(dim=2)
+    dim = gym.spec(env_id).kwargs.get("config", None)
+    dim = 3 if "3D" in env_id else 2 if dim is None else dim.dim
+    try:
+        base = calibrated_config(dim=dim)
+    except ValueError:  # no static calibration of this dimension: the env's own start
+        base = gym.make(env_id, model="reduced", reduced_params=start or {}
+                        ).unwrapped.reduced_config
     x0 = {f: float(getattr(base, f)) for f in fields}
     x0.update(start or {})
     unknown = set(fields) - set(FIT_BOUNDS)
@@ -524,49 +536,72 @@ def plot_episodes(refs: dict[int, dict], others: dict[int, dict], path: str | os
 # ------------------------------------------------------------------ the shipped fit
 #: the env-path parameters of the reduced model, fitted by ``python -m envs.fidelity fit``
 ENV_PARAMS_FILE = Path(__file__).with_name("data") / "reduced_env_2d.json"
+#: the 3D env's (``JamSegment3D-v0``)
+ENV_PARAMS_FILE_3D = Path(__file__).with_name("data") / "reduced_env_3d.json"
 FIT_COMMAND = "python -m envs.fidelity fit"
 #: weight of each static shape in the fit, in episodes: the targets are held by tendon
 #: feed-forward, so a model that misses them misleads every controller that holds one
 STATIC_WEIGHT = 1.0
 
 
-def env_params(path: str | os.PathLike | None = None) -> dict[str, float]:
-    """The shipped env-path fit: :class:`jamgym.ReducedConfig` fields that the planar envs
-    with ``SegmentConfig()`` put over the static calibration
-    (:func:`jamgym.calibrate.calibrated_config`); ``{}`` when none ships."""
-    p = Path(path) if path is not None else ENV_PARAMS_FILE
+def env_params(path: str | os.PathLike | None = None, dim: int = 2) -> dict[str, float]:
+    """The shipped env-path fit: :class:`jamgym.ReducedConfig` fields that the envs of
+    the default segment of ``dim`` (``SegmentConfig()``, ``SegmentConfig(dim=3)``) put
+    over the static calibration (:func:`jamgym.calibrate.calibrated_config`); ``{}`` when
+    none ships."""
+    p = Path(path) if path is not None else (ENV_PARAMS_FILE if dim == 2
+                                             else ENV_PARAMS_FILE_3D)
     if not p.exists():
         return {}
     return dict(json.loads(p.read_text())["params"])
 
 
-def fit_and_write(out: str | os.PathLike = ENV_PARAMS_FILE, max_nfev: int = 40,
-                  overwrite: bool = False, progress: bool = True) -> dict[str, Any]:
-    """Fit the env-path parameters on the shipped DEM reference's :data:`FIT_SEEDS`
-    episodes, measure them on its :data:`TEST_SEEDS` episodes, and write both (JSON)."""
+#: the 3D env's fit: its fields (the 3D sleeve law, shortening, damping; fewer than the
+#: planar fit's, since a 3D reduced episode costs ~10 times more) and its fit seeds
+FIT_FIELDS_3D = ("sleeve_EI_vented", "yield_moment_vented", "hardening_ratio",
+                 "sleeve_EI_jammed", "stiffness_exponent", "yield_moment_jammed",
+                 "shortening_jammed", "damping_rate")
+FIT_SEEDS_3D = FIT_SEEDS[:10]
+
+
+def fit_and_write(out: str | os.PathLike | None = None, max_nfev: int = 40,
+                  overwrite: bool = False, progress: bool = True,
+                  env_id: str = "JamSegment-v1") -> dict[str, Any]:
+    """Fit the env-path parameters of ``env_id`` (``JamSegment-v1`` or
+    ``JamSegment3D-v0``) on the shipped DEM reference's fit episodes (:data:`FIT_SEEDS`;
+    3D: :data:`FIT_SEEDS_3D`), measure them on its :data:`TEST_SEEDS` episodes, and write
+    both (JSON; default the shipped file of the env's dimension)."""
     import gymnasium as gym
 
     from .shipped import _git_commit, machine
 
+    three = env_id == "JamSegment3D-v0"
+    if out is None:
+        out = ENV_PARAMS_FILE_3D if three else ENV_PARAMS_FILE
     out = _check_out(out, None if overwrite else
                      "pass overwrite=True (--overwrite) to replace it")
-    meta, refs = load_reference()
-    res = fit_reduced("JamSegment-v1", {s: refs[s] for s in FIT_SEEDS},
-                      fields=FIT_FIELDS, start=env_params(), max_nfev=max_nfev,
+    meta, refs = load_reference(env_id=env_id)
+    fit_seeds = FIT_SEEDS_3D if three else FIT_SEEDS
+    res = fit_reduced(env_id, {s: refs[s] for s in fit_seeds},
+                      fields=FIT_FIELDS_3D if three else FIT_FIELDS,
+                      start=env_params(dim=3 if three else 2), max_nfev=max_nfev,
                       statics=meta["static"], static_weight=STATIC_WEIGHT,
                       progress=progress)
-    st_env = gym.make("JamSegment-v1", model="reduced", reduced_params=res["params"]).unwrapped
-    statics = {str(f): {"dem": meta["static"][f][-1].tolist(),
-                        "reduced": static_shape(st_env, f)[-1].tolist()}
-               for f in meta["static"]}
-    st_env.close()
-    test = run_reduced("JamSegment-v1", {s: refs[s] for s in TEST_SEEDS},
+    statics = {}
+    if meta["static"]:
+        st_env = gym.make(env_id, model="reduced", reduced_params=res["params"]).unwrapped
+        statics = {str(f): {"dem": meta["static"][f][-1].tolist(),
+                            "reduced": static_shape(st_env, f)[-1].tolist()}
+                   for f in meta["static"]}
+        st_env.close()
+    test = run_reduced(env_id, {s: refs[s] for s in TEST_SEEDS if s in refs},
                        reduced_params=res["params"])
-    fit_rows = run_reduced("JamSegment-v1", {s: refs[s] for s in FIT_SEEDS},
+    fit_rows = run_reduced(env_id, {s: refs[s] for s in fit_seeds},
                            reduced_params=res["params"])
-    doc = {"schema": 1, "env_id": "JamSegment-v1", "command": FIT_COMMAND,
+    doc = {"schema": 1, "env_id": env_id,
+           "command": FIT_COMMAND + (" --env JamSegment3D-v0" if three else ""),
            "code_commit": _git_commit(), "machine": machine(),
-           "date": time.strftime("%Y-%m-%d"), "reference": reference_path().name,
+           "date": time.strftime("%Y-%m-%d"), "reference": reference_path(env_id).name,
            "reference_commit": meta["code_commit"], "params": res["params"],
            "fit": {k: v for k, v in res.items() if k != "params"},
            "agreement_test": summarize(test), "agreement_fit": summarize(fit_rows),
@@ -590,17 +625,22 @@ def _main(argv: Sequence[str] | None = None) -> int:
     c.add_argument("--reference", default=None)
     c.add_argument("--seeds", choices=("test", "fit", "all"), default="test")
     f = sub.add_parser("fit", help="fit the env-path parameters on the fit seeds")
-    f.add_argument("--out", default=str(ENV_PARAMS_FILE))
+    f.add_argument("--env", default="JamSegment-v1",
+                   choices=("JamSegment-v1", "JamSegment3D-v0"))
+    f.add_argument("--out", default=None, help="default: the shipped file")
     f.add_argument("--max-nfev", type=int, default=40)
     f.add_argument("--overwrite", action="store_true")
     a = p.parse_args(argv)
     if a.cmd == "fit":
-        doc = fit_and_write(a.out, a.max_nfev, a.overwrite)
+        doc = fit_and_write(a.out, a.max_nfev, a.overwrite, env_id=a.env)
         print(json.dumps({"params": doc["params"], "test": doc["agreement_test"]}, indent=1))
         return 0
     if a.cmd == "record":
         out = a.out or reference_path(a.env)
-        print(record_dem_reference(a.env, TEST_SEEDS + FIT_SEEDS, out, workers=a.workers))
+        # the 3D env's tendons share no single pull direction: no static shapes there
+        statics = () if a.env == "JamSegment3D-v0" else STATIC_FRACTIONS
+        print(record_dem_reference(a.env, TEST_SEEDS + FIT_SEEDS, out, workers=a.workers,
+                                   statics=statics))
         return 0
     _, refs = load_reference(a.reference, a.env)
     want = {"test": TEST_SEEDS, "fit": FIT_SEEDS, "all": tuple(refs)}[a.seeds]

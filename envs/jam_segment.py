@@ -30,7 +30,7 @@ MODELS = ("dem", "reduced")
 
 #: ``ReducedConfig`` fields that ``reduced_params`` may not change: they fix the
 #: observation's size and frame, which are the DEM config's
-_REDUCED_FIXED = ("length", "n_nodes", "axis")
+_REDUCED_FIXED = ("length", "n_nodes", "axis", "dim")
 
 DEFAULT_EPISODE_LENGTH = 100
 """Control steps per episode (the env truncates itself; the ids register no time limit)."""
@@ -84,11 +84,12 @@ def _check_range(name: str, value, lo: float, hi: float | None) -> tuple[float, 
 
 def is_calibrated(config: SegmentConfig) -> bool:
     """Whether ``model="reduced"`` has DEM-calibrated parameters for ``config``
-    (:func:`jamgym.calibrate.calibrated_config`; today only ``SegmentConfig()``)."""
+    (:func:`jamgym.calibrate.calibrated_config`; today only ``SegmentConfig()`` and
+    ``SegmentConfig(dim=3)``)."""
     from jamgym.calibrate import calibrated_config
 
     try:
-        calibrated_config(2, segment_config=config)
+        calibrated_config(config.dim, segment_config=config)
     except ValueError:
         return False
     return True
@@ -659,9 +660,6 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         ``ReducedConfig.from_segment(cfg)``'s uncalibrated placeholders, with a warning; the
         moving mass estimated from ``cfg`` (:func:`jamgym.reduced.estimate_segment_mass`:
         no DEM segment is built)."""
-        if cfg.dim != 2:
-            raise ValueError(f"model='reduced' is planar only (config.dim={cfg.dim}): use "
-                             "model='dem' for the 3D segment")
         params = dict(params or {})
         names = [f.name for f in fields(ReducedConfig)]
         unknown = sorted(set(params) - set(names))
@@ -675,19 +673,19 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
         from jamgym.calibrate import calibrated_config
 
         try:
-            base = calibrated_config(2, segment_config=cfg)
+            base = calibrated_config(cfg.dim, segment_config=cfg)
         except ValueError as why:  # another config: no calibration for it
             base = None
             warnings.warn(f"model='reduced': {why}; the reduced model uses its uncalibrated "
                           "placeholders (ReducedConfig.from_segment)", stacklevel=3)
-        mass = params.pop("mass", "estimate")
+        mass = params.pop("mass", "estimate" if cfg.dim == 2 else None)
         if base is not None:  # the env-path fit over the static calibration
             from .fidelity import env_params
 
-            params = {**env_params(), **params}
+            params = {**env_params(dim=cfg.dim), **params}
         try:
             if base is not None:
-                if mass != "estimate":
+                if mass not in ("estimate", None):
                     params["mass"] = mass
                 return base.with_(**params) if params else base
             return ReducedConfig.from_segment(cfg, mass=mass, **params)

@@ -7,6 +7,7 @@ See :class:`JamSegment3DEnv` for the specification; everything it does not resta
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -134,8 +135,8 @@ class JamSegment3DEnv(JamSegmentEnv):
     | ``target_directions``  | (pi/6, 5pi/6, 3pi/2) | bending direction of each target, rad  |
     |                        |                   | from n1 toward n2                          |
     | ``settle_time``        | 0.4 x time_scale  | s of damped settling (2 s by default)      |
-    | ``model``              | "dem"             | only ``"dem"``: the reduced-order segment  |
-    |                        |                   | (``model="reduced"``) is planar for now    |
+    | ``model``              | "dem"             | ``"dem"`` or ``"reduced"``: the 3D         |
+    |                        |                   | reduced-order segment (ReducedSegment3D)   |
 
     Defaults measured on the default 3D segment (vented, settled; one tendon at 0 degrees,
     damped settling): 2 N bends the tip 0.17 L off the axis, 3 N 0.35 L, 4 N 0.58 L
@@ -179,6 +180,7 @@ class JamSegment3DEnv(JamSegmentEnv):
         lateral_load_range: tuple[float, float] = (0.0, 0.0),
         conditioning_cycles: int = 0,
         model: str = "dem",
+        reduced_params: Mapping[str, Any] | None = None,
         render_mode: str | None = None,
     ) -> None:
         kwargs = dict(
@@ -190,7 +192,8 @@ class JamSegment3DEnv(JamSegmentEnv):
             target_actuations=target_actuations, target_directions=target_directions,
             settle_time=settle_time, segment_seed=segment_seed,
             observe_payload=observe_payload, lateral_load_range=lateral_load_range,
-            conditioning_cycles=conditioning_cycles, model=model, render_mode=render_mode)
+            conditioning_cycles=conditioning_cycles, model=model,
+            reduced_params=reduced_params, render_mode=render_mode)
         cfg = SegmentConfig(dim=3) if config is None else config
         if isinstance(cfg, SegmentConfig) and cfg.dim == 3:
             ts = math.sqrt(cfg.mass_scaling)
@@ -222,7 +225,7 @@ class JamSegment3DEnv(JamSegmentEnv):
             settle_time=_SETTLE_TIME * ts if settle_time is None else settle_time,
             segment_seed=segment_seed, observe_payload=observe_payload,
             lateral_load_range=lateral_load_range, conditioning_cycles=conditioning_cycles,
-            model=model, render_mode=render_mode)
+            model=model, reduced_params=reduced_params, render_mode=render_mode)
         self._kwargs = kwargs  # this class's own arguments
 
     # ------------------------------------------------------------------ hooks
@@ -290,25 +293,32 @@ class JamSegment3DEnv(JamSegmentEnv):
         fig = self._figure()
         ax = fig.add_axes((0.0, 0.0, 1.0, 1.0), projection="3d")
         ax.computed_zorder = False  # drawn in order: sleeve, then core, target, tendons
-        x = seg.world.positions
-        r = seg.world.radii
         half = 0.55 * cfg.length + cfg.outer_radius  # the cube shown: any bend fits
         mid = self._base + 0.5 * cfg.length * self._axis
         # marker areas (points^2) from the radii: the cube of side 2 half is drawn about
         # 0.7 of the figure wide (the sleeve's markers shrunk to keep the core visible)
         pt_per_m = 0.7 * fig.get_figwidth() * 72.0 / (2.0 * half)
-        beads = seg.parts.beads
-        if len(beads):
-            ax.scatter(x[beads, 0], x[beads, 1], x[beads, 2], s=(1.2 * r[beads] * pt_per_m) ** 2,
-                       c=self._bead_force_colours(), cmap="viridis", vmin=-4.0,
-                       vmax=1.0, depthshade=True, linewidths=0, alpha=0.35)
-        shell = np.concatenate([seg.parts.membrane, seg.parts.base_cap, seg.parts.tip_cap])
-        if len(shell):
-            grey = 0.7 * (1.0 - self._vacuum)  # darker under vacuum
-            ax.scatter(x[shell, 0], x[shell, 1], x[shell, 2],
-                       s=(0.8 * r[shell] * pt_per_m) ** 2, color=(grey, grey, grey),
-                       alpha=0.15, depthshade=False, linewidths=0)
         core = seg.core_positions()
+        if self.model == "dem":
+            x = seg.world.positions
+            r = seg.world.radii
+            beads = seg.parts.beads
+            if len(beads):
+                ax.scatter(x[beads, 0], x[beads, 1], x[beads, 2],
+                           s=(1.2 * r[beads] * pt_per_m) ** 2, c=self._bead_force_colours(),
+                           cmap="viridis", vmin=-4.0, vmax=1.0, depthshade=True,
+                           linewidths=0, alpha=0.35)
+            shell = np.concatenate([seg.parts.membrane, seg.parts.base_cap,
+                                    seg.parts.tip_cap])
+            if len(shell):
+                grey = 0.7 * (1.0 - self._vacuum)  # darker under vacuum
+                ax.scatter(x[shell, 0], x[shell, 1], x[shell, 2],
+                           s=(0.8 * r[shell] * pt_per_m) ** 2, color=(grey, grey, grey),
+                           alpha=0.15, depthshade=False, linewidths=0)
+        else:  # the reduced model has no beads: its sleeve as a tube of the outer radius
+            grey = 0.55 + 0.35 * (1.0 - self._vacuum)
+            ax.plot(core[:, 0], core[:, 1], core[:, 2], "-", color=(grey, grey, grey),
+                    lw=2.0 * cfg.outer_radius * pt_per_m, alpha=0.5, solid_capstyle="round")
         ax.plot(core[:, 0], core[:, 1], core[:, 2], "-", color="tab:blue", lw=3)
         tgt = self._target
         ax.plot(tgt[:, 0], tgt[:, 1], tgt[:, 2], "--", color="tab:red", lw=1.5)
@@ -325,6 +335,7 @@ class JamSegment3DEnv(JamSegmentEnv):
         tendons = " ".join(f"{v:.2f}" for v in self._last_action[1:])
         fig.text(0.02, 0.97, f"t = {self._step_count * self._period:.2f} s  "
                  f"v = {self._vacuum:.2f}  a = [{tendons}]"
-                 + (f"  payload {1e3 * self._payload_mass:.0f} g" if self._hung else ""),
+                 + (f"  payload {1e3 * self._payload_mass:.0f} g" if self._hung else "")
+                 + ("  (reduced)" if self.model == "reduced" else ""),
                  va="top", fontsize=7)
         return self._frame_pixels(fig)

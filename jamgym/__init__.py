@@ -6,14 +6,14 @@ packing generation, and (later) the jamming segment and its Gymnasium environmen
 
 from .config import ContactModel
 from .packing import Box, JammingResult, PackingResult, jamming_point, random_packing
-from .reduced import ReducedConfig, ReducedSegment, step_reduced
+from .reduced import ReducedConfig, ReducedSegment, ReducedSegment3D, step_reduced
 from .segment import Segment, SegmentConfig
 from .world import Contacts, SimulationError, World, step_worlds
 
 __version__ = "0.1.0"
 
 __all__ = ["World", "ContactModel", "Contacts", "SimulationError", "Segment", "SegmentConfig",
-           "ReducedSegment", "ReducedConfig", "step_reduced",
+           "ReducedSegment", "ReducedSegment3D", "ReducedConfig", "step_reduced",
            "Box", "JammingResult", "PackingResult", "jamming_point", "random_packing",
            "step_worlds", "__version__"]
 

@@ -410,7 +410,7 @@ def reduced_jam_cycle(cfg: ReducedConfig, vacuum: float, release_force: float = 
     d_load = seg.tip_deflection()
     dyn_cfg = cfg.with_(dt=proto.dynamic_dt, integrator="midpoint")
     dyn = _moved(seg, dyn_cfg)
-    dyn.set_tip_force((0.0, 0.0))
+    dyn.set_tip_force(np.zeros(seg.dim))
     n = int(round(record_time / proto.dynamic_dt))
     ts = (np.arange(n) + 1) * proto.dynamic_dt
     xs = np.empty(n)
@@ -735,6 +735,86 @@ def dem_plan(seed: int = 0, reference_seeds: Sequence[int] = REFERENCE_SEEDS
     return plan
 
 
+#: the reduced protocol of the 3D calibration: the planar one with every time scaled by
+#: the 3D segment's ``sqrt(mass_scaling)`` = 5 (and the background damping divided by
+#: it, as :func:`jamgym.measure.default_damping` does)
+PROTOCOL_3D = ReducedProtocol(static_dt=5e-3, dynamic_dt=1.25e-3, damping_rate=4.0,
+                              settle_time=7.5)
+#: 3D: jam_cycle keywords by vacuum (release force N, record s, payload kg), the DEM's
+#: sample interval (s) of the ring-down, the finite tip loads (N), the stiffness vacuums
+JAM_CYCLE_3D = {0.0: {"release_force": 0.05, "record_time": 5.0, "payload": 0.0},
+                1.0: {"release_force": 0.5, "record_time": 2.0, "payload": 0.1}}
+SAMPLE_DT_3D = 1.25e-3
+VENTED_LOADS_3D = (0.2,)
+JAMMED_LOADS_3D = (1.0, 2.0)
+STIFFNESS_VACUUMS_3D = (0.0, 0.5, 1.0)
+STIFFNESS_HELDOUT_3D = (0.75,)
+
+
+def dem_plan_3d(seed: int = 0) -> list[DemTask]:
+    """The DEM measurements of the 3D calibration (packing ``seed``; no committed
+    multi-seed sweeps exist in 3D): small-load stiffness at v = 0, 0.5, 1 (and 0.75, held
+    out), :func:`jam_cycle` jammed (shortening, damping, payload sag) and vented, finite
+    tip loads vented and jammed. Ordered by priority."""
+    s = (int(seed),)
+    kw = {"sample_dt": SAMPLE_DT_3D}
+    plan = [DemTask("stiffness", "stiffness", STIFFNESS_VACUUMS_3D, s, {}),
+            DemTask("jam_cycle_jammed", "jam_cycle", (1.0,), s, {**JAM_CYCLE_3D[1.0], **kw})]
+    plan += [DemTask(f"deflection_jammed_{f:g}N", "deflection", (1.0,), s,
+                     {"tip_force": f}) for f in JAMMED_LOADS_3D]
+    plan += [DemTask(f"deflection_vented_{f:g}N", "deflection", (0.0,), s,
+                     {"tip_force": f}) for f in VENTED_LOADS_3D]
+    plan += [DemTask("jam_cycle_vented", "jam_cycle", (0.0,), s, {**JAM_CYCLE_3D[0.0], **kw}),
+             DemTask("stiffness_heldout", "stiffness", STIFFNESS_HELDOUT_3D, s, {})]
+    return plan
+
+
+def dem_points_3d(rows: Mapping[str, list[dict]], seed: int = 0) -> list[DataPoint]:
+    """The data points of the 3D calibration from the rows of :func:`run_dem` with
+    :func:`dem_plan_3d` (a missing or failed measurement drops its points)."""
+    pts: list[DataPoint] = []
+    src = "jamgym calibrate --dim 3 DEM run (sweep cache)"
+
+    def ok(name: str) -> list[dict]:
+        return [r for r in rows.get(name, []) if r.get("status") == "ok"
+                and r.get("seed") == seed]
+
+    for r in ok("stiffness") + ok("stiffness_heldout"):
+        v = float(r["vacuum"])
+        if v in STIFFNESS_HELDOUT_3D:
+            role, stage = "heldout", ""
+        else:
+            role, stage = "fit", "vented" if v == 0.0 else "stiffness"
+        pts.append(DataPoint(f"stiffness v={v:g}", "stiffness", v, {"load": 0.02},
+                             "stiffness", float(r["stiffness"]),
+                             float(r.get("stiffness_err") or 0.0), (seed,), role, stage, src))
+    for v, loads, stage in ((0.0, VENTED_LOADS_3D, "vented"), (1.0, JAMMED_LOADS_3D, "yield")):
+        tag = "jammed" if v == 1.0 else "vented"
+        for f in loads:
+            for r in ok(f"deflection_{tag}_{f:g}N"):
+                pts.append(DataPoint(f"deflection v={v:g} F={f:g}N", "deflection", v,
+                                     {"tip_force": f}, "deflection", r["deflection"],
+                                     r["deflection_err"], (seed,), "fit", stage, src))
+                pts.append(DataPoint(f"deflection v={v:g} F={f:g}N axial", "deflection", v,
+                                     {"tip_force": f}, "axial", r["axial"], 0.0, (seed,),
+                                     "check", "", src))
+    for v, tag in ((1.0, "jammed"), (0.0, "vented")):
+        for r in ok(f"jam_cycle_{tag}"):
+            args = dict(JAM_CYCLE_3D[v])
+            q_roles = [("damping_ratio", "fit", "damping"), ("frequency", "check", ""),
+                       ("loaded_deflection", "check", "")]
+            if v > 0:
+                q_roles = [("shortening", "fit", "shortening")] + q_roles
+            if args["payload"] > 0:
+                q_roles += [("sag_axial", "check", "")]
+            for q, role, stage in q_roles:
+                if r.get(q) is None or not math.isfinite(float(r[q])):
+                    continue
+                pts.append(DataPoint(f"jam_cycle v={v:g} {q}", "jam_cycle", v, args, q,
+                                     float(r[q]), 0.0, (seed,), role, stage, src))
+    return pts
+
+
 def import_reference(cache_dir: str | os.PathLike, base: SegmentConfig | None = None,
                      sources: Sequence[str | os.PathLike] | None = None) -> int:
     """Copy the rows of committed sweep tables (default :data:`REFERENCE_SWEEPS`, where
@@ -978,34 +1058,34 @@ def calibrate(out: str | os.PathLike, dim: int = 2, *, seed: int = 0,
     reference rows imported first unless ``reference`` is False (``cached_only``: only
     the measurements already in the cache, no DEM runs). Returns the JSON document."""
     dim = check_int("dim", dim, 2, 3)
-    if dim != 2:
-        raise ValueError("dim=3: the reduced model is planar so far (ReducedSegment is "
-                         "dim=2); the 3D calibration is not built yet")
     seed = check_int("seed", seed, 0, None)
     records = dict(records or {})
     dem_runs: dict = {}
-    base = SegmentConfig() if base is None else base
-    if base.dim != 2:
-        raise ValueError(f"base.dim={base.dim}: calibrate --dim 2 needs a planar config")
+    base = SegmentConfig(dim=dim) if base is None else base
+    if base.dim != dim:
+        raise ValueError(f"base.dim={base.dim}: calibrate --dim {dim} needs a {dim}D config")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     say = log or (lambda s: None)
     if points is None:
-        if reference:
+        if reference and dim == 2:
             n = import_reference(out / "cache", base)
             say(f"imported {n} committed DEM rows into {out / 'cache'}")
-        rows = run_dem(out, dem_plan(seed), base, backend=backend, workers=workers,
+        plan = dem_plan(seed) if dim == 2 else dem_plan_3d(seed)
+        rows = run_dem(out, plan, base, backend=backend, workers=workers,
                        address=address, progress=progress, cached_only=cached_only,
                        log=say)
-        points = dem_points(rows, seed)
+        points = dem_points(rows, seed) if dim == 2 else dem_points_3d(rows, seed)
         records = dem_records(out / "cache", rows, seed)
         dem_runs = {name: {"tasks": len(rs), "ok": sum(r.get("status") == "ok" for r in rs),
                            "wall_time_s": float(sum(r.get("wall_time") or 0.0 for r in rs)),
                            "sim_time_s": float(sum(r.get("sim_time") or 0.0 for r in rs))}
                     for name, rs in rows.items()}
     points = list(points)
-    proto = ReducedProtocol()
+    proto = ReducedProtocol() if dim == 2 else PROTOCOL_3D
     cfg0 = initial_config(base, seed)
+    if dim == 3:  # the time step of the 3D envs (its dynamics are 5 times slower)
+        cfg0 = cfg0.with_(dt=5e-3)
     say(f"fitting {sum(p.role == 'fit' for p in points)} points "
         f"({len(points)} in all); reduced mass {cfg0.mass:.5g} kg")
     cfg, reports = fit(cfg0, points, proto, log=say)
@@ -1032,7 +1112,7 @@ def calibrate(out: str | os.PathLike, dim: int = 2, *, seed: int = 0,
         "dem_runs": dem_runs,
         "records": records,
     }
-    path = out / "reduced_2d.json"
+    path = out / f"reduced_{dim}d.json"
     path.write_text(json.dumps(_json(doc), indent=1, allow_nan=True))
     say(f"wrote {path}")
     if plots:
@@ -1094,11 +1174,13 @@ def calibrated_config(dim: int = 2, segment_config: SegmentConfig | None = None,
         diff = [f"{k}={mine.get(k)!r} (calibrated: {v!r})" for k, v in ref.items()
                 if mine.get(k) != v]
         if diff:
-            raise ValueError("the reduced model is calibrated for SegmentConfig() only; "
+            name = "SegmentConfig()" if dim == 2 else "SegmentConfig(dim=3)"
+            raise ValueError(f"the {dim}D reduced model is calibrated for {name} only; "
                              "this config differs in " + ", ".join(diff))
     d = dict(doc["config"])
-    for k in ("axis", "gravity"):
-        d[k] = tuple(d[k])
+    for k in ("axis", "gravity", "tendon_angles"):
+        if d.get(k) is not None:
+            d[k] = tuple(d[k])
     return ReducedConfig(**d).with_(**changes) if changes else ReducedConfig(**d)
 
 
@@ -1121,6 +1203,9 @@ def write_plots(doc: Mapping, out: str | os.PathLike) -> list[Path]:
     d = dict(doc["config"])
     for k in ("axis", "gravity"):
         d[k] = tuple(d[k])
+    for k in ("tendon_angles",):
+        if d.get(k) is not None:
+            d[k] = tuple(d[k])
     cfg = ReducedConfig(**d)
     proto = ReducedProtocol(**doc["protocol"])
     pts = [p for p in doc["points"]]

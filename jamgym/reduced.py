@@ -53,12 +53,14 @@ import numpy as np
 
 from ._checks import as_vector, check_choice, check_int, check_real, check_same_config
 from .kernels import reduced as _rk
+from .kernels import reduced3d as _rk3
 from .world import SimulationError
 
 if TYPE_CHECKING:
     from .segment import SegmentConfig
 
-__all__ = ["ReducedConfig", "ReducedSegment", "step_reduced", "estimate_segment_mass"]
+__all__ = ["ReducedConfig", "ReducedSegment", "ReducedSegment3D", "step_reduced",
+           "estimate_segment_mass"]
 
 
 @dataclass(frozen=True)
@@ -78,9 +80,18 @@ class ReducedConfig:
         added_mass: inertial mass without weight, kg, lumped like ``mass`` (0: none): a
             fitted effective inertia (the DEM's first vented mode rings slower than a chain
             of its mass and static stiffness would); it neither hangs nor sags.
-        axis: unit vector from base to tip (default down, (0, -1)).
-        tendon_offset: distance of the tendon anchor from the base node along the left
-            normal of the axis, m (the DEM's default: the outer radius, 16.2 mm).
+        dim: 2 (planar chain) or 3 (a chain in space: :class:`ReducedSegment3D`).
+        axis: unit vector from base to tip (default down: (0, -1) in 2D, (0, 0, -1) in 3D).
+        tendon_offset: distance of the tendon anchor(s) from the base node, m (2D: along
+            the left normal of the axis; 3D: at ``tendon_angles`` around it; the DEM's
+            default: the outer radius, 16.2 mm in 2D, 23 mm in 3D).
+        tendon_angles: *3D* angle of each tendon anchor around the axis from n1 toward n2,
+            rad (the frame of :attr:`jamgym.SegmentConfig.frame`; default four tendons 90
+            degrees apart; 2D: one tendon, ``(0.0,)``).
+        bend_direction: *3D* angle of :attr:`ReducedSegment3D.normal` (the direction of
+            ``set_tendon_tension`` and ``tip_deflection``) from n1 toward n2, rad.
+        mass_scaling: factor on the inertia of every node and of the payload, not on their
+            weight (the 3D DEM segment's ``mass_scaling``, 25 by default; 1 in 2D).
 
     Sleeve, a vacuum-dependent elastoplastic law per hinge, with the shape
     ``g(v) = v ** exponent`` (power law; exponent 1 = linear)
@@ -131,12 +142,16 @@ class ReducedConfig:
 
     length: float = 0.15
     n_nodes: int = 21
+    dim: int = 2
     core_EI: float = 1.0e6 * 0.25 * math.pi * 5e-3**4
     core_EA: float = 1.0e6 * math.pi * 5e-3**2
     mass: float = 0.111
     added_mass: float = 0.0
-    axis: tuple[float, float] = (0.0, -1.0)
+    axis: tuple[float, ...] | None = None
     tendon_offset: float = 0.0162
+    tendon_angles: tuple[float, ...] | None = None
+    bend_direction: float = 0.0
+    mass_scaling: float = 1.0
 
     sleeve_EI_vented: float = 5e-4
     sleeve_EI_jammed: float = 2e-2
@@ -167,16 +182,33 @@ class ReducedConfig:
         c = "ReducedConfig."
         check_real(c + "length", self.length, 0.0, None, lo_open=True)
         check_int(c + "n_nodes", self.n_nodes, 3, 10000)
+        if self.dim not in (2, 3) or isinstance(self.dim, bool):
+            raise ValueError(f"{c}dim={self.dim!r} must be the integer 2 (planar) or 3")
+        d = self.dim
+        object.__setattr__(self, "_axis_defaulted", self.axis is None)
+        if self.axis is None:
+            object.__setattr__(self, "axis", (0.0, -1.0) if d == 2 else (0.0, 0.0, -1.0))
         check_real(c + "core_EI", self.core_EI, 0.0, None)
         check_real(c + "core_EA", self.core_EA, 0.0, None, lo_open=True)
         check_real(c + "mass", self.mass, 0.0, None, lo_open=True)
         check_real(c + "added_mass", self.added_mass, 0.0, None)
         ax = np.asarray(self.axis, dtype=float)
-        if ax.shape != (2,) or not np.isfinite(ax).all() or float(np.hypot(*ax)) == 0.0:
-            raise ValueError(f"{c}axis={self.axis!r} must be a non-zero finite 2-vector")
-        n = math.hypot(float(ax[0]), float(ax[1]))
-        object.__setattr__(self, "axis", (float(ax[0]) / n, float(ax[1]) / n))
+        n = math.sqrt(sum(float(a) * float(a) for a in ax.reshape(-1)))
+        if ax.shape != (d,) or not np.isfinite(ax).all() or n == 0.0:
+            raise ValueError(f"{c}axis={self.axis!r} must be a non-zero finite {d}-vector "
+                             f"(dim={d})")
+        object.__setattr__(self, "axis", tuple(float(a) / n for a in ax))
         check_real(c + "tendon_offset", self.tendon_offset, 0.0, None)
+        if self.tendon_angles is None:
+            object.__setattr__(self, "tendon_angles", (0.0,) if d == 2 else
+                               tuple(0.5 * math.pi * k for k in range(4)))
+        ang = np.asarray(self.tendon_angles, dtype=float).reshape(-1)
+        if len(ang) < 1 or not np.isfinite(ang).all() or (d == 2 and len(ang) != 1):
+            raise ValueError(f"{c}tendon_angles={self.tendon_angles!r} must be one finite "
+                             "angle (rad) per tendon (dim=2: exactly one)")
+        object.__setattr__(self, "tendon_angles", tuple(float(a) for a in ang))
+        check_real(c + "bend_direction", self.bend_direction)
+        check_real(c + "mass_scaling", self.mass_scaling, 1.0, None)
         check_real(c + "sleeve_EI_vented", self.sleeve_EI_vented, 0.0, None)
         check_real(c + "sleeve_EI_jammed", self.sleeve_EI_jammed, 0.0, None)
         check_real(c + "stiffness_exponent", self.stiffness_exponent, 0.0, None, lo_open=True)
@@ -198,9 +230,10 @@ class ReducedConfig:
         if self.gravity is None:
             object.__setattr__(self, "gravity", tuple(9.81 * a for a in self.axis))
         g = np.asarray(self.gravity, dtype=float)
-        if g.shape != (2,) or not np.isfinite(g).all():
-            raise ValueError(f"{c}gravity={self.gravity!r} must be a finite 2-vector, m/s^2")
-        object.__setattr__(self, "gravity", (float(g[0]), float(g[1])))
+        if g.shape != (d,) or not np.isfinite(g).all():
+            raise ValueError(f"{c}gravity={self.gravity!r} must be a finite {d}-vector, m/s^2 "
+                             f"(dim={d})")
+        object.__setattr__(self, "gravity", tuple(float(a) for a in g))
         check_real(c + "dt", self.dt, 0.0, 1.0, lo_open=True)
         check_choice(c + "integrator", self.integrator, ("euler", "midpoint"))
         check_real(c + "newton_tol", self.newton_tol, 0.0, 1e-3, lo_open=True)
@@ -247,10 +280,31 @@ class ReducedConfig:
     def with_(self, **changes) -> ReducedConfig:
         """A validated copy with some fields changed (a default gravity follows a new
         ``axis``)."""
-        if "axis" in changes and "gravity" not in changes and \
+        if ("axis" in changes or "dim" in changes) and "gravity" not in changes and \
                 getattr(self, "_gravity_defaulted", False):
             changes = {**changes, "gravity": None}
+        if "dim" in changes and changes["dim"] != self.dim:
+            # dimension-bound fields left to their defaults follow the new dimension
+            if "axis" not in changes and getattr(self, "_axis_defaulted", False):
+                changes = {**changes, "axis": None}
+            if "tendon_angles" not in changes:
+                changes = {**changes, "tendon_angles": None}
         return replace(self, **changes)
+
+    @property
+    def frame(self) -> np.ndarray:
+        """Rest frame rows: (axis, left normal) in 2D; (axis, n1, n2) in 3D, as
+        :attr:`jamgym.SegmentConfig.frame` (``n1`` the world axis least aligned with the
+        segment's, projected; ``n2 = axis x n1``)."""
+        a = np.asarray(self.axis)
+        if self.dim == 2:
+            return np.array([a, [-a[1], a[0]]])
+        from . import detmath as _dm
+
+        e = np.eye(3)[int(np.argmin(np.abs(a)))]
+        n1 = e - _dm.dot(e, a) * a
+        n1 /= _dm.norm(n1)
+        return np.array([a, n1, np.cross(a, n1)])
 
     def to_dict(self) -> dict:
         """Plain dict of the fields."""
@@ -259,8 +313,9 @@ class ReducedConfig:
     @classmethod
     def from_segment(cls, cfg: SegmentConfig, mass: float | str | None = None, seed: int = 0,
                      **changes) -> ReducedConfig:
-        """The reduced model of the planar DEM segment ``cfg`` (a ``SegmentConfig``):
-        the same length, node count, core EI and EA, axis, gravity, tendon anchor and
+        """The reduced model of the DEM segment ``cfg`` (a ``SegmentConfig``, planar or 3D):
+        the same dimension, length, node count, core EI and EA, axis, gravity, tendon
+        anchors (3D: their angles, the bending direction, the mass scaling) and
         total moving mass (``mass``, kg; if None: the bare core's ``rho A L`` when
         ``cfg.sleeve`` is False, else the non-fixed particles' true mass of
         ``Segment(cfg, seed, relax=False)``, which builds the packing: seconds to a
@@ -270,9 +325,9 @@ class ReducedConfig:
 
         if not isinstance(cfg, SegmentConfig):
             raise TypeError(f"cfg must be a SegmentConfig, got {type(cfg).__name__}")
-        if cfg.dim != 2:
-            raise ValueError(f"SegmentConfig.dim={cfg.dim}: ReducedSegment is planar "
-                             "(dim=2) for now")
+        if mass == "estimate" and cfg.dim == 3:
+            raise ValueError("mass='estimate' is planar only: give the 3D segment's mass "
+                             "(kg) or None (builds the packing)")
         if mass == "estimate":
             mass = estimate_segment_mass(cfg)
         elif mass is None:
@@ -283,10 +338,14 @@ class ReducedConfig:
                 free = ~np.asarray(seg.world.fixed, dtype=bool)
                 mass = float(seg._true_mass[free].sum())
         off = cfg.outer_radius if cfg.tendon_offset is None else cfg.tendon_offset
-        base = dict(length=cfg.length, n_nodes=cfg.n_core,
+        base = dict(length=cfg.length, n_nodes=cfg.n_core, dim=cfg.dim,
                     core_EI=cfg.EI if cfg.core_bending else 0.0,
                     core_EA=cfg.EA, mass=float(mass), axis=tuple(cfg.axis),
-                    gravity=tuple(cfg.gravity), tendon_offset=float(off))
+                    gravity=tuple(cfg.gravity), tendon_offset=float(off),
+                    mass_scaling=float(cfg.mass_scaling))
+        if cfg.dim == 3:
+            base.update(tendon_angles=tuple(cfg.tendon_angles),
+                        bend_direction=float(cfg.bend_direction))
         if not cfg.sleeve:
             base.update(sleeve_EI_vented=0.0, sleeve_EI_jammed=0.0, yield_moment_vented=0.0,
                         yield_moment_jammed=0.0, shortening_jammed=0.0)
@@ -349,10 +408,18 @@ class ReducedSegment:
 
     MAX_SPEED = 50.0  # m/s, as Segment: nothing in a soft segment moves this fast
 
+    def __new__(cls, config: ReducedConfig | None = None, seed: int = 0):
+        if cls is ReducedSegment and isinstance(config, ReducedConfig) and config.dim == 3:
+            return super().__new__(ReducedSegment3D)  # a 3D config: the 3D chain
+        return super().__new__(cls)
+
     def __init__(self, config: ReducedConfig | None = None, seed: int = 0) -> None:
         self.config = cfg = ReducedConfig() if config is None else config
         if not isinstance(cfg, ReducedConfig):
             raise TypeError(f"config must be a ReducedConfig, got {type(cfg).__name__}")
+        if cfg.dim != 2:
+            raise ValueError(f"ReducedConfig.dim={cfg.dim}: the planar chain needs dim=2 "
+                             "(ReducedSegment(config) builds the 3D chain for dim=3)")
         self.seed = int(seed)
         n = cfg.n_nodes
         self._a = np.asarray(cfg.axis, dtype=float)
@@ -646,8 +713,261 @@ class ReducedSegment:
         self._apply()
 
 
+class ReducedSegment3D(ReducedSegment):
+    """The 3D reduced-order segment: the planar model's chain in space
+    (:mod:`jamgym.kernels.reduced3d`: curvature vectors, an isotropic elastoplastic sleeve
+    with the same law and parameters, torsion-free), with the tendons of the 3D DEM
+    segment and :class:`jamgym.Segment`'s 3D interface. ``ReducedSegment(config)`` with
+    ``config.dim == 3`` builds one.
+
+    Inertia is ``mass_scaling`` times the nodes' (and the payload's) true mass, as in the
+    3D DEM segment; weights are the true masses.
+    """
+
+    def __init__(self, config: ReducedConfig | None = None, seed: int = 0) -> None:
+        self.config = cfg = ReducedConfig(dim=3) if config is None else config
+        if not isinstance(cfg, ReducedConfig):
+            raise TypeError(f"config must be a ReducedConfig, got {type(cfg).__name__}")
+        if cfg.dim != 3:
+            raise ValueError(f"ReducedConfig.dim={cfg.dim}: ReducedSegment3D needs dim=3")
+        self.seed = int(seed)
+        n = cfg.n_nodes
+        self._frame = cfg.frame
+        self._a = self._frame[0]
+        phi = cfg.bend_direction
+        self._nrm = math.cos(phi) * self._frame[1] + math.sin(phi) * self._frame[2]
+        self._x = np.ascontiguousarray(np.arange(n)[:, None] * cfg.dx * self._a[None, :])
+        self._v = np.zeros((n, 3))
+        self._kp = np.zeros((n - 1, 3))
+        self._q = np.zeros((n - 1, 3))
+        self._st = np.zeros(2)
+        m = np.full(n, cfg.mass / (n - 1))
+        m[0] *= 0.5
+        m[-1] *= 0.5
+        self._node_mass = m
+        self._mass = m.copy()
+        self._lbar = np.full(n - 1, cfg.dx)
+        self._lbar[0] = 0.5 * cfg.dx
+        ang = np.asarray(cfg.tendon_angles)
+        self._anchors = cfg.tendon_offset * (np.cos(ang)[:, None] * self._frame[1][None, :]
+                                             + np.sin(ang)[:, None] * self._frame[2][None, :])
+        self._tend = np.zeros((len(ang), 4))
+        self._tend[:, :3] = self._anchors
+        self._tensions = np.zeros(len(ang))
+        self._vacuum = 0.0
+        self._tip_force = np.zeros(3)
+        self._payload = 0.0
+        self._steps = 0
+        self._stats = np.zeros(1, dtype=np.int64)
+        self._par = np.zeros(_rk3.N_PAR)
+        p = self._par
+        p[_rk3.P_DT] = cfg.dt
+        p[_rk3.P_THETA] = 1.0 if cfg.integrator == "euler" else 0.5
+        p[_rk3.P_EIC] = cfg.core_EI
+        p[_rk3.P_DX] = cfg.dx
+        p[_rk3.P_TAUB] = cfg.bending_retardation
+        p[_rk3.P_TAUA] = cfg.axial_retardation
+        p[_rk3.P_ALPHA] = cfg.damping_rate
+        p[_rk3.P_GX:_rk3.P_GZ + 1] = cfg.gravity
+        p[_rk3.P_CX:_rk3.P_CZ + 1] = self._a * cfg.dx
+        p[_rk3.P_EPSRATE] = math.inf if cfg.shortening_time == 0 else 1.0 / cfg.shortening_time
+        p[_rk3.P_TOL] = cfg.newton_tol * cfg.length
+        p[_rk3.P_VMAX] = self.MAX_SPEED
+        p[_rk3.P_MAXIT] = cfg.max_newton
+        p[_rk3.P_COMPACT] = cfg.compaction
+        p[_rk3.P_ADDED] = cfg.added_mass / (n - 1)
+        p[_rk3.P_MSCALE] = cfg.mass_scaling
+        self._apply()
+
+    def _apply(self) -> None:
+        cfg, p, v = self.config, self._par, self._vacuum
+        p[_rk3.P_EIS] = cfg.sleeve_EI(v)
+        p[_rk3.P_KAX] = cfg.axial_stiffness(v) / cfg.dx
+        p[_rk3.P_H] = cfg.hardening_modulus(v)
+        p[_rk3.P_MY] = cfg.yield_moment(v)
+        p[_rk3.P_RELAX] = cfg.vent_relax_rate * (1.0 - cfg.stiffness_shape(v))
+        p[_rk3.P_EPS] = cfg.shortening(v)
+        p[_rk3.P_FX:_rk3.P_FZ + 1] = self._tip_force
+        self._tend[:, 3] = self._tensions
+        self._mass[:] = self._node_mass
+        self._mass[-1] += self._payload
+
+    # ------------------------------------------------------------------ loads
+    def set_tip_force(self, force) -> None:
+        """External force on the tip node, N (world frame, 3 components)."""
+        f = np.asarray(force, dtype=float)
+        if f.shape != (3,) or not np.isfinite(f).all():
+            raise ValueError(f"tip force must be 3 finite components, got {force!r}")
+        self._tip_force = f.copy()
+        self._apply()
+
+    @property
+    def tendon_anchors(self) -> np.ndarray:
+        """Anchor of every tendon, m, shape (n_tendons, 3): ``tendon_offset`` from the base
+        at ``tendon_angles`` from n1 toward n2 (as :attr:`jamgym.Segment.tendon_anchors`)."""
+        return self._anchors.copy()
+
+    @property
+    def tendon_anchor(self) -> np.ndarray:
+        """Anchor of the first tendon, m."""
+        return self._anchors[0].copy()
+
+    @property
+    def n_tendons(self) -> int:
+        """Number of tendons."""
+        return len(self._tensions)
+
+    def set_tendon_tension(self, tension: float) -> None:
+        """Bend toward :attr:`normal` with ``tension`` N (>= 0), shared as in
+        :meth:`jamgym.Segment.set_tendon_tension`: ``T_k = T max(0, cos(angle_k -
+        bend_direction))``."""
+        t = check_real("tendon tension", tension, 0.0, None)
+        from . import detmath as _dm
+
+        ang = np.asarray(self.config.tendon_angles)
+        share = np.maximum(0.0, _dm.cos(ang - self.config.bend_direction))
+        self._tensions = t * np.where(share > 1e-12, share, 0.0)
+        self._apply()
+
+    def set_tendon_tensions(self, tensions) -> None:
+        """Tension of every tendon, N (>= 0), shape (n_tendons,)."""
+        k = self.n_tendons
+        t = np.asarray(tensions, dtype=float).reshape(-1)
+        if t.shape != (k,) or not np.isfinite(t).all() or (t < 0).any():
+            raise ValueError(f"tendon tensions must be {k} finite values >= 0 N, got "
+                             f"{tensions!r}")
+        self._tensions = t.copy()
+        self._apply()
+
+    @property
+    def tendon_tensions(self) -> np.ndarray:
+        """Tension of every tendon, N."""
+        return self._tensions.copy()
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` time steps. Raises :class:`jamgym.SimulationError` (the state
+        stays at the last good step) if a step diverges or Newton fails to converge."""
+        n = check_int("n", n, 0, None)
+        if n == 0:
+            return
+        status, done, node = _rk3.run_reduced3(n, self._par, self._tend, self._mass,
+                                               self._lbar, self._x, self._v, self._kp,
+                                               self._q, self._st, self._stats)
+        err = self._advanced(status, done, node)
+        if err is not None:
+            raise err
+
+    # ------------------------------------------------------------------ observation
+    @property
+    def dim(self) -> int:
+        """3."""
+        return 3
+
+    @property
+    def normal(self) -> np.ndarray:
+        """``cos(bend_direction) n1 + sin(bend_direction) n2``: the direction of
+        :meth:`set_tendon_tension`'s bend and of :meth:`tip_deflection`."""
+        return self._nrm.copy()
+
+    @property
+    def frame(self) -> np.ndarray:
+        """Rest frame rows (axis, n1, n2)."""
+        return self._frame.copy()
+
+    def tip_deflection(self) -> float:
+        """Tip displacement along :attr:`normal`, m."""
+        d = self._x[-1] - self._x[0]
+        return float(d @ self._nrm)
+
+    def tip_lateral(self) -> np.ndarray:
+        """Tip displacement across the rest axis, (along n1, along n2), m."""
+        return self._frame[1:] @ (self._x[-1] - self._x[0])
+
+    def curvature(self) -> np.ndarray:
+        """Discrete curvature vector ``kb / lbar`` at each hinge, 1/m, shape (n-1, 3)."""
+        out = np.empty((self.config.n_nodes - 1, 3))
+        _rk3.curvatures3(self._x, self._lbar, self._par, out)
+        return out
+
+    def sleeve_moment(self) -> np.ndarray:
+        """Elastic sleeve moment vector ``EI_s(v) (kappa - kappa_p)`` at each hinge, N m."""
+        return self._par[_rk3.P_EIS] * (self.curvature() - self._kp)
+
+    def energy(self) -> dict:
+        """Energy by kind, J (as the planar :meth:`ReducedSegment.energy`; kinetic with the
+        scaled inertia, gravity with the true masses)."""
+        out = np.zeros(6)
+        _rk3.reduced_energy3(self._par, self._tend, self._mass, self._lbar, self._x, self._v,
+                             self._kp, self._q, self._st, out)
+        e = dict(zip(("kinetic", "bond", "bending", "hardening", "gravity", "load"),
+                     (float(z) for z in out), strict=True))
+        e["total"] = float(sum(e.values()))
+        return e
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> dict:
+        """Full state (restoring it continues the same trajectory bit for bit); the
+        ``tendon`` entry holds every tendon's tension."""
+        return {"x": self._x.copy(), "v": self._v.copy(), "kappa_p": self._kp.copy(),
+                "q": self._q.copy(), "shortening": float(self._st[0]),
+                "peak_shortening": float(self._st[1]), "steps": self._steps,
+                "vacuum": self._vacuum, "tip_force": self._tip_force.copy(),
+                "payload": self._payload, "tendon": self._tensions.copy(),
+                "config": self.config}
+
+    def check_state(self, state: dict) -> None:
+        """Raise (naming what is wrong) unless ``state`` is a :meth:`get_state` of a
+        segment of the same configuration. Changes nothing."""
+        if not isinstance(state, dict):
+            raise TypeError(f"state must be a dict from ReducedSegment.get_state(), got "
+                            f"{type(state).__name__}")
+        missing = [k for k in self._KEYS if k not in state]
+        if missing:
+            raise ValueError(f"state lacks {missing}: not a ReducedSegment.get_state()")
+        check_same_config(state["config"], self.config)
+        n = self.config.n_nodes
+        for key, shape in (("x", (n, 3)), ("v", (n, 3)), ("kappa_p", (n - 1, 3)),
+                           ("q", (n - 1, 3))):
+            a = np.asarray(state[key])
+            if a.shape != shape or a.dtype.kind != "f" or not np.isfinite(a).all():
+                raise ValueError(f"state[{key!r}] must be a finite float array of shape "
+                                 f"{shape}, got shape {a.shape}")
+        if not np.array_equal(np.asarray(state["x"])[0], self._x[0]):
+            raise ValueError("state['x'][0] moves the clamped base node")
+        check_real("state['shortening']", state["shortening"], -0.5, 0.5)
+        check_real("state['peak_shortening']", state["peak_shortening"], -0.5, 0.5)
+        check_int("state['steps']", state["steps"], 0, None)
+        check_real("state['vacuum']", state["vacuum"], 0.0, 1.0)
+        check_real("state['payload']", state["payload"], 0.0, None)
+        t = np.asarray(state["tendon"], dtype=float).reshape(-1)
+        if t.shape != (self.n_tendons,) or not np.isfinite(t).all() or (t < 0).any():
+            raise ValueError(f"state['tendon'] must be {self.n_tendons} tensions >= 0 N, got "
+                             f"{state['tendon']!r}")
+        as_vector("state['tip_force']", state["tip_force"], 3)
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from :meth:`get_state` (checked first: a refused state leaves
+        the segment unchanged)."""
+        self.check_state(state)
+        self._x[:] = state["x"]
+        self._v[:] = state["v"]
+        self._kp[:] = state["kappa_p"]
+        self._q[:] = state["q"]
+        self._st[0] = state["shortening"]
+        self._st[1] = state["peak_shortening"]
+        self._steps = int(state["steps"])
+        self._vacuum = float(state["vacuum"])
+        self._tip_force = np.array(state["tip_force"], dtype=float)
+        self._payload = float(state["payload"])
+        self._tensions = np.array(state["tendon"], dtype=float).reshape(-1)
+        self._apply()
+
+
 #: the state arrays of a segment that the batched kernel takes, in its order
 _BATCH_COLUMNS = ("_par", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st", "_stats")
+_BATCH_COLUMNS_3D = ("_par", "_tend", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st",
+                     "_stats")
 #: :func:`step_reduced`'s typed lists of the last few batches (segment ids -> (the arrays,
 #: the lists)); an entry is used only while it holds the very same arrays (the segments
 #: update them in place), so a new segment at an old id rebuilds it
@@ -672,8 +992,13 @@ def step_reduced(segments: Sequence[ReducedSegment], n: int) -> list[SimulationE
     n = check_int("n", n, 0, None)
     if not segs or n == 0:
         return [None] * len(segs)
-    arrays = [[getattr(sg, c) for sg in segs] for c in _BATCH_COLUMNS]
-    key = tuple(id(sg) for sg in segs)
+    dims = {sg.dim for sg in segs}
+    if len(dims) > 1:
+        raise ValueError("segments must all be planar or all 3D (got both)")
+    three = dims == {3}
+    columns = _BATCH_COLUMNS_3D if three else _BATCH_COLUMNS
+    arrays = [[getattr(sg, c) for sg in segs] for c in columns]
+    key = (int(three),) + tuple(id(sg) for sg in segs)
     hit = _BATCH_CACHE.get(key)
     if hit is not None and all(a is b for mine, theirs in zip(hit[0], arrays, strict=True)
                                for a, b in zip(mine, theirs, strict=True)):
@@ -689,6 +1014,6 @@ def step_reduced(segments: Sequence[ReducedSegment], n: int) -> list[SimulationE
             del _BATCH_CACHE[next(iter(_BATCH_CACHE))]
         _BATCH_CACHE[key] = (arrays, lists)
     out = np.zeros((len(segs), 3), dtype=np.int64)
-    _rk.run_reduced_batch(n, *lists, out)
+    (_rk3.run_reduced3_batch if three else _rk.run_reduced_batch)(n, *lists, out)
     return [sg._advanced(int(o[0]), int(o[1]), int(o[2])) for sg, o in zip(segs, out,
                                                                           strict=True)]

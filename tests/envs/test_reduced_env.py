@@ -396,10 +396,8 @@ def test_a_dem_env_pickled_before_the_model_argument_still_loads(dem_v1):
     assert old._start_key == dem_v1._segment_key
 
 
-def test_the_3d_env_refuses_the_reduced_model_clearly():
+def test_the_3d_env_refuses_an_unknown_model_clearly():
     from envs.jam_segment3d import JamSegment3DEnv
 
-    with pytest.raises(ValueError, match=r"model='reduced' is planar only \(config.dim=3\)"):
-        JamSegment3DEnv(model="reduced")
     with pytest.raises(ValueError, match=r"model='fem' is not one of 'dem', 'reduced'"):
         JamSegment3DEnv(model="fem")

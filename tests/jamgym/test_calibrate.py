@@ -173,7 +173,6 @@ def test_heldout_points_within_20_percent(rerun, i):
 
 # ---------------------------------------------------------------------- the command
 @pytest.mark.parametrize("argv, text", [
-    (["--dim", "3"], "--dim 3"),
     (["--seed", "-1"], "--seed"),
     (["--workers", "0"], "--workers"),
 ])

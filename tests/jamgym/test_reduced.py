@@ -377,8 +377,8 @@ def test_with_keeps_validation_and_default_gravity_follows_the_axis():
 
 
 def test_from_segment_refuses_what_it_cannot_model():
-    with pytest.raises(ValueError, match="dim=3"):
-        ReducedConfig.from_segment(SegmentConfig(dim=3, sleeve=False))
+    with pytest.raises(ValueError, match="mass='estimate' is planar only"):
+        ReducedConfig.from_segment(SegmentConfig(dim=3), mass="estimate")
     with pytest.raises(TypeError, match="SegmentConfig"):
         ReducedConfig.from_segment(ReducedConfig())
 
