@@ -159,17 +159,27 @@ def summarize(rows: Sequence[dict[str, float]]) -> dict[str, Any]:
 STATIC_FRACTIONS = (0.4, 0.6, 0.8, 1.0)
 
 
-def static_shape(env, fraction: float) -> np.ndarray:
+def static_shape(env, fraction: float | str) -> np.ndarray:
     """The vented segment of ``env`` settled (damped) under the actuation ``fraction`` of
     ``max_actuation`` from the start state: the free centreline, L. The DEM runs the
     targets' own protocol (:meth:`JamSegmentEnv._simulate_target`); the reduced segment
-    the same damping for a fixed 1.5 s (it settles to round-off)."""
+    the same damping for a fixed 1.5 s (times ``time_scale``; it settles to round-off).
+    ``fraction`` may also be ``"target J"``: the load of the env's target ``J`` (the 3D
+    env's targets pull along their own directions), whose DEM shape is the target."""
     from jamgym import ReducedSegment
 
     env = getattr(env, "unwrapped", env)
     if env.actuation != "tendon":
         raise ValueError(f"static_shape needs a tendon env (actuation={env.actuation!r})")
-    load = float(fraction) * env.max_actuation
+    if isinstance(fraction, str):
+        j = int(fraction.split()[-1])
+        if env.model == "dem":
+            x = env._target_shape(j)
+            env.reset(seed=0)
+            return env._local(x[1:])
+        load = env._target_load(j)
+    else:
+        load = float(fraction) * env.max_actuation
     if env.model == "dem":
         x = env._simulate_target(load)
     else:
@@ -180,7 +190,10 @@ def static_shape(env, fraction: float) -> np.ndarray:
         state["config"] = cfg
         tmp.set_state(state)
         tmp.set_vacuum(0.0)
-        tmp.set_tendon_tension(load)
+        if np.ndim(load):
+            tmp.set_tendon_tensions(load)
+        else:
+            tmp.set_tendon_tension(load)
         tmp.run(1.5 * env.time_scale)
         x = tmp.core_positions()
     env.reset(seed=0)  # sets the frame's base
@@ -226,6 +239,24 @@ def _dem_episode(env_id: str, seed: int) -> dict[str, Any]:
 def _dem_static(env_id: str, fraction: float) -> np.ndarray:
     """:func:`static_shape` of the DEM env ``env_id`` (one env per process)."""
     return static_shape(_worker_env(env_id), fraction)
+
+
+class _DemTargets:
+    """A reduced env seen as the DEM for its targets (which are the DEM's)."""
+
+    def __init__(self, env) -> None:
+        self._env = env
+        self.model = "dem"
+        self.actuation = env.actuation
+
+    def _target_shape(self, j: int) -> np.ndarray:
+        return self._env._target_shape(j)
+
+    def reset(self, **kw):
+        return self._env.reset(**kw)
+
+    def _local(self, x):
+        return self._env._local(x)
 
 
 def _check_out(out: str | os.PathLike, refuse_existing: str | None) -> Path:
@@ -559,18 +590,23 @@ def env_params(path: str | os.PathLike | None = None, dim: int = 2) -> dict[str,
 #: the 3D env's fit: its fields (the 3D sleeve law, shortening, damping; fewer than the
 #: planar fit's, since a 3D reduced episode costs ~10 times more) and its fit seeds
 FIT_FIELDS_3D = ("sleeve_EI_vented", "yield_moment_vented", "hardening_ratio",
-                 "sleeve_EI_jammed", "stiffness_exponent", "yield_moment_jammed",
-                 "shortening_jammed", "damping_rate")
+                 "vent_relax_rate", "sleeve_EI_jammed", "stiffness_exponent",
+                 "yield_moment_jammed", "yield_exponent", "shortening_jammed",
+                 "damping_rate")
 FIT_SEEDS_3D = FIT_SEEDS[:10]
 
 
 def fit_and_write(out: str | os.PathLike | None = None, max_nfev: int = 40,
                   overwrite: bool = False, progress: bool = True,
-                  env_id: str = "JamSegment-v1") -> dict[str, Any]:
+                  env_id: str = "JamSegment-v1", start: dict[str, float] | None = None,
+                  result: dict[str, Any] | None = None) -> dict[str, Any]:
     """Fit the env-path parameters of ``env_id`` (``JamSegment-v1`` or
     ``JamSegment3D-v0``) on the shipped DEM reference's fit episodes (:data:`FIT_SEEDS`;
-    3D: :data:`FIT_SEEDS_3D`), measure them on its :data:`TEST_SEEDS` episodes, and write
-    both (JSON; default the shipped file of the env's dimension)."""
+    3D: :data:`FIT_SEEDS_3D`, with the env's targets as static shapes), from ``start``
+    (default: the shipped fit), measure them on its :data:`TEST_SEEDS` episodes, and
+    write both (JSON; default the shipped file of the env's dimension). ``result``: a
+    :func:`fit_reduced` result made before (by the same code on the same reference) to
+    measure and write instead of fitting."""
     import gymnasium as gym
 
     from .shipped import _git_commit, machine
@@ -582,17 +618,26 @@ def fit_and_write(out: str | os.PathLike | None = None, max_nfev: int = 40,
                      "pass overwrite=True (--overwrite) to replace it")
     meta, refs = load_reference(env_id=env_id)
     fit_seeds = FIT_SEEDS_3D if three else FIT_SEEDS
-    res = fit_reduced(env_id, {s: refs[s] for s in fit_seeds},
-                      fields=FIT_FIELDS_3D if three else FIT_FIELDS,
-                      start=env_params(dim=3 if three else 2), max_nfev=max_nfev,
-                      statics=meta["static"], static_weight=STATIC_WEIGHT,
-                      progress=progress)
-    statics = {}
+    if three:  # the static shapes: the env's targets (the DEM's, shipped)
+        dem = gym.make(env_id, model="reduced").unwrapped
+        meta["static"] = {f"target {j}": static_shape(_DemTargets(dem), f"target {j}")
+                          for j in range(len(dem.target_actuations))}
+        dem.close()
+    if result is None:
+        res = fit_reduced(env_id, {s: refs[s] for s in fit_seeds},
+                          fields=FIT_FIELDS_3D if three else FIT_FIELDS,
+                          start=env_params(dim=3 if three else 2) if start is None
+                          else start, max_nfev=max_nfev, statics=meta["static"],
+                          static_weight=STATIC_WEIGHT, progress=progress)
+    else:
+        res = dict(result)
+    statics, static_rms = {}, {}
     if meta["static"]:
         st_env = gym.make(env_id, model="reduced", reduced_params=res["params"]).unwrapped
-        statics = {str(f): {"dem": meta["static"][f][-1].tolist(),
-                            "reduced": static_shape(st_env, f)[-1].tolist()}
-                   for f in meta["static"]}
+        for f, dem in meta["static"].items():
+            red = static_shape(st_env, f)
+            statics[str(f)] = {"dem": dem[-1].tolist(), "reduced": red[-1].tolist()}
+            static_rms[str(f)] = float(np.sqrt(((dem - red) ** 2).sum(axis=1).mean()))
         st_env.close()
     test = run_reduced(env_id, {s: refs[s] for s in TEST_SEEDS if s in refs},
                        reduced_params=res["params"])
@@ -605,7 +650,14 @@ def fit_and_write(out: str | os.PathLike | None = None, max_nfev: int = 40,
            "reference_commit": meta["code_commit"], "params": res["params"],
            "fit": {k: v for k, v in res.items() if k != "params"},
            "agreement_test": summarize(test), "agreement_fit": summarize(fit_rows),
-           "static_tip": statics, "test_episodes": test}
+           "static_tip": statics, "static_rms": static_rms, "test_episodes": test}
+    if three:  # the static calibration alone, on the same test episodes
+        from jamgym.calibrate import calibrated_config
+
+        base = calibrated_config(dim=3)
+        alone = run_reduced(env_id, {s: refs[s] for s in TEST_SEEDS if s in refs},
+                            reduced_params={f: getattr(base, f) for f in res["params"]})
+        doc["agreement_test_static"] = summarize(alone)
     out.write_text(json.dumps(doc, indent=1) + "\n")
     return doc
 

@@ -115,8 +115,8 @@ def test_shipped_calibration_loads():
     calibrated_config(segment_config=SegmentConfig())
     with pytest.raises(ValueError, match="bead_radius"):
         calibrated_config(segment_config=SegmentConfig(bead_radius=2.5e-3))
-    with pytest.raises(ValueError, match="dim=3"):
-        calibrated_config(3)
+    with pytest.raises(ValueError, match="calibrated for SegmentConfig\\(\\) only"):
+        calibrated_config(2, segment_config=SegmentConfig(dim=3))
     roles = {p.role for p in POINTS}
     assert roles == {"fit", "heldout", "check"}
 
