@@ -1,4 +1,4 @@
-"""Calibration of the planar :class:`ReducedSegment` on the DEM (issue 21, item 2).
+"""Calibration of :class:`ReducedSegment` (planar and 3D) on the DEM (issue 21, item 2).
 
 The same protocols run on both models, and the sleeve law of :class:`ReducedConfig` is
 fitted by least squares to the DEM's answers, in stages:
@@ -47,6 +47,12 @@ commit, DEM config, every data point with its DEM value, source, role, fitted-mo
 and error in %, the fitted fields and the full :class:`ReducedConfig`) and one PNG per
 protocol with DEM and model overlaid. The planar default's calibration ships as
 ``jamgym/data/reduced_2d.json``; :func:`calibrated_config` loads it.
+
+3D (``dim=3``, the default ``SegmentConfig(dim=3)``): :func:`dem_plan_3d` (one packing:
+small-load stiffness at three vacuum levels and one held out, jam cycles jammed and
+vented, finite tip loads), :func:`dem_points_3d`, and the reduced protocol
+:data:`PROTOCOL_3D` (every time scaled by the 3D segment's ``sqrt(mass_scaling)`` = 5);
+shipped as ``jamgym/data/reduced_3d.json``.
 """
 
 from __future__ import annotations
@@ -73,8 +79,8 @@ from .world import SimulationError
 __all__ = ["SCHEMA_VERSION", "DATA_DIR", "JamCycleResult", "jam_cycle", "ring_down",
            "ReducedProtocol", "reduced_stiffness", "reduced_deflection", "reduced_locking",
            "reduced_jam_cycle", "DataPoint", "Stage", "STAGES", "predict", "fit_stage",
-           "fit", "dem_plan", "run_dem", "import_reference", "dem_points", "dem_records",
-           "calibrate", "shipped_points",
+           "fit", "dem_plan", "dem_plan_3d", "dem_points_3d", "PROTOCOL_3D", "run_dem",
+           "import_reference", "dem_points", "dem_records", "calibrate", "shipped_points",
            "calibrated_config", "load_calibration", "write_plots"]
 
 SCHEMA_VERSION = 1

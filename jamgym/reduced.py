@@ -1,4 +1,5 @@
-"""A planar reduced-order jamming segment: the core rod with the sleeve lumped onto it.
+"""A reduced-order jamming segment (planar and 3D): the core rod with the sleeve lumped onto
+it.
 
 :class:`ReducedSegment` answers the calls of :class:`jamgym.Segment` that the envs,
 controllers and measurements use, on a model of ``n_nodes`` core nodes instead of a few
@@ -37,9 +38,14 @@ segments (bit for bit their serial trajectories), for the vector envs.
 The planar envs run it with ``model="reduced"`` (``envs.jam_segment``; the moving mass from
 :func:`estimate_segment_mass`, so no DEM segment is built).
 
-Not yet: calibration from the DEM (every default marked *placeholder* below is a guess of
-the right order, to be fitted), the 3D model, a check that refuses configurations outside
-the calibrated range.
+``ReducedConfig(dim=3)`` makes :class:`ReducedSegment3D` (``ReducedSegment(config)`` builds
+it): the same chain and law in space (:mod:`jamgym.kernels.reduced3d`: curvature vectors,
+an isotropic sleeve, torsion-free), with the 3D DEM segment's tendons and mass scaling; the
+3D env ``JamSegment3D-v0`` runs it with ``model="reduced"``.
+
+Every default marked *placeholder* below is a guess of the right order; the DEM-calibrated
+values of the planar and 3D defaults ship in ``jamgym/data`` (:mod:`jamgym.calibrate`), and
+an env built for another config warns that it runs the placeholders.
 """
 
 from __future__ import annotations
