@@ -82,7 +82,7 @@ EVAL_SEED_BASE = 10_000
 #: ``envs.jam_segment.MODELS``, without importing the envs)
 PHYSICS = ("dem", "reduced")
 #: the env ids that take ``model="reduced"``
-REDUCED_ENV_IDS = ("JamSegment-v0", "JamSegment-v1")
+REDUCED_ENV_IDS = ("JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0")
 #: the second key of the per-episode noise streams of a stochastic ``jamgym evaluate``
 #: (:meth:`PolicyPredictor.seed_episodes`), apart from the env's own seeding
 NOISE_STREAM = 0x5EED
@@ -579,8 +579,8 @@ def plot_learning_curve(run_dir: str | os.PathLike, out: str | os.PathLike | Non
 def with_physics(env_kwargs: Mapping[str, Any], physics: str | None,
                  env_id: str = ENV_ID) -> dict[str, Any]:
     """``env_kwargs`` with the env's ``model`` argument set to ``physics`` (``"dem"`` or
-    ``"reduced"``; None: unchanged). Refuses ``"reduced"`` for an env without it (the 3D
-    env) and a ``model`` in ``env_kwargs`` that says otherwise."""
+    ``"reduced"``; None: unchanged). Refuses ``"reduced"`` for an env without it and a
+    ``model`` in ``env_kwargs`` that says otherwise."""
     out = dict(env_kwargs)
     if physics is None:
         return out
@@ -588,8 +588,8 @@ def with_physics(env_kwargs: Mapping[str, Any], physics: str | None,
 
     check_choice("physics", physics, PHYSICS)
     if physics != "dem" and env_id not in REDUCED_ENV_IDS:
-        raise ValueError(f"physics={physics!r}: the reduced-order model is planar only, for "
-                         f"{' and '.join(REDUCED_ENV_IDS)} (not {env_id})")
+        raise ValueError(f"physics={physics!r}: the reduced-order model is only for "
+                         f"{', '.join(REDUCED_ENV_IDS)} (not {env_id})")
     given = out.get("model")
     if given is not None and given != physics:
         raise ValueError(f"physics={physics!r} contradicts env_kwargs model={given!r}: give "

@@ -24,7 +24,7 @@ from . import shipped
 __all__ = ["JamSegmentEnv", "DEFAULT_EPISODE_LENGTH", "V1_KWARGS", "MODELS"]
 
 #: the physics an env can run (its ``model`` argument): the DEM :class:`jamgym.Segment`, or
-#: the reduced-order :class:`jamgym.ReducedSegment` (planar only; calibrated on the DEM
+#: the reduced-order :class:`jamgym.ReducedSegment` (planar and 3D; calibrated on the DEM
 #: default, docs/reduced.md)
 MODELS = ("dem", "reduced")
 

@@ -316,11 +316,12 @@ def test_models_and_the_trainers_physics_agree():
     from agents.train import PHYSICS, REDUCED_ENV_IDS, with_physics
 
     assert PHYSICS == MODELS
-    assert REDUCED_ENV_IDS == ("JamSegment-v0", "JamSegment-v1")
+    assert REDUCED_ENV_IDS == ("JamSegment-v0", "JamSegment-v1", "JamSegment3D-v0")
     assert with_physics({}, "reduced", "JamSegment-v1") == {"model": "reduced"}
     assert with_physics({"model": "reduced"}, None, "JamSegment-v0") == {"model": "reduced"}
-    with pytest.raises(ValueError, match="planar only"):
-        with_physics({}, "reduced", "JamSegment3D-v0")
+    assert with_physics({}, "reduced", "JamSegment3D-v0") == {"model": "reduced"}
+    with pytest.raises(ValueError, match="reduced-order model is only for"):
+        with_physics({}, "reduced", "CartPole-v1")
     with pytest.raises(ValueError, match="contradicts env_kwargs model='reduced'"):
         with_physics({"model": "reduced"}, "dem", "JamSegment-v0")
     with pytest.raises(ValueError, match=r"physics='fem' is not one of 'dem', 'reduced'"):
