@@ -343,8 +343,10 @@ def test_evaluate_command_runs_a_baseline_on_the_reduced_physics(tmp_path, capsy
     assert res["physics"] == "reduced" and res["env_kwargs"]["model"] == "reduced"
     assert res["episodes"] == 1 and math.isfinite(res["mean_return"])
     assert main(["evaluate", "--env", "JamSegment3D-v0", "--physics", "reduced", "--agent",
-                 "pid", "--episodes", "1", "--out", str(tmp_path / "e3")]) == 2
-    assert "planar only" in capsys.readouterr().err
+                 "pid", "--episodes", "1", "--no-progress", "--out", str(tmp_path / "e3")]) == 0
+    res = json.loads((tmp_path / "e3" / "results.json").read_text())["pid"]
+    assert res["physics"] == "reduced" and math.isfinite(res["mean_return"])
+    capsys.readouterr()
     with pytest.raises(SystemExit):
         main(["evaluate", "--physics", "fem", "--agent", "pid"])
     assert "invalid choice: 'fem'" in capsys.readouterr().err
