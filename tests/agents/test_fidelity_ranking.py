@@ -12,6 +12,14 @@ DEM's uncompacted vented sleeve gives way under the payload about 3.6 times as f
 (never-jam's largest payload deflection, mean of seeds 20000-20049 on the DEM and
 20000-20019 on the reduced model: 0.21 L against 0.058 L; on
 v1 0.110 against 0.127), so never-jam and open-loop rank too high on the reduced model.
+
+On the 3D env (DEM: ``docs/results/3d_baselines``, 20 episodes per agent, 2026-12-25) the
+ranking is not met either (Spearman -0.3): the PID, first on the DEM (-7.07), is last on
+the reduced model (-49.7). Once the payload and the lateral load come, it saturates two
+adjacent tendons (a resultant of 5.7 N): the reduced segment folds up toward its base
+(the tip at the base's level) and stays folded, the DEM's bends and holds. The reduced
+model's vented sleeve is fitted to hold the three targets (pulls of 1.6-3.2 N) and to
+random episodes; it has no stiffening that stops a fold under larger pulls.
 """
 
 from __future__ import annotations
@@ -26,7 +34,8 @@ from agents.evaluate import evaluate
 
 ROOT = Path(__file__).resolve().parents[2]
 DEM_EPISODES = {env: ROOT / "docs" / "results" / f"{v}_baselines" / "episodes.csv"
-                for env, v in (("JamSegment-v1", "v1"), ("JamSegment-v0", "v0"))}
+                for env, v in (("JamSegment-v1", "v1"), ("JamSegment-v0", "v0"),
+                               ("JamSegment3D-v0", "3d"))}
 SEEDS = range(20000, 20020)
 
 
@@ -62,6 +71,12 @@ def dem_means(env_id: str) -> dict[str, float]:
         "always-jam -12.13 / -9.52, bang-bang -8.91 / -9.32, never-jam -9.52 / -5.49, "
         "open-loop -10.57 / -6.84, pid -6.94 / -5.98); the model has no uncompacted "
         "vented sleeve (module docstring)")),
+    pytest.param("JamSegment3D-v0", marks=pytest.mark.xfail(
+        strict=True, reason="issue 21 item 4 not met in 3D: Spearman -0.3 (DEM / reduced: "
+        "pid -7.07 / -49.71, open-loop -7.55 / -9.56, always-jam -12.90 / -15.83, "
+        "never-jam -13.27 / -8.57, bang-bang -26.77 / -26.78); the PID saturates two "
+        "tendons against the payload and lateral load, which folds the reduced segment "
+        "and not the DEM's (module docstring)")),
 ])
 def test_baselines_rank_the_same_under_both_models(env_id):
     dem = dem_means(env_id)
