@@ -302,15 +302,9 @@ class ReducedConfig:
         """Rest frame rows: (axis, left normal) in 2D; (axis, n1, n2) in 3D, as
         :attr:`jamgym.SegmentConfig.frame` (``n1`` the world axis least aligned with the
         segment's, projected; ``n2 = axis x n1``)."""
-        a = np.asarray(self.axis)
-        if self.dim == 2:
-            return np.array([a, [-a[1], a[0]]])
-        from . import detmath as _dm
+        from .segment import rest_frame
 
-        e = np.eye(3)[int(np.argmin(np.abs(a)))]
-        n1 = e - _dm.dot(e, a) * a
-        n1 /= _dm.norm(n1)
-        return np.array([a, n1, np.cross(a, n1)])
+        return rest_frame(self.axis)
 
     def to_dict(self) -> dict:
         """Plain dict of the fields."""
@@ -672,7 +666,23 @@ class ReducedSegment:
                 "q": self._q.copy(), "shortening": float(self._st[0]),
                 "peak_shortening": float(self._st[1]), "steps": self._steps,
                 "vacuum": self._vacuum, "tip_force": self._tip_force.copy(),
-                "payload": self._payload, "tendon": self._tension, "config": self.config}
+                "payload": self._payload, "tendon": self._tendon_state(),
+                "config": self.config}
+
+    # what differs between the planar and the 3D chain's state
+    def _tendon_state(self):
+        return self._tension
+
+    def _check_tendon_state(self, value) -> None:
+        check_real("state['tendon']", value, 0.0, None)
+
+    def _restore_tendon_state(self, value) -> None:
+        self._tension = float(value)
+
+    def _state_shapes(self) -> tuple[tuple[str, tuple[int, ...]], ...]:
+        n, d = self.config.n_nodes, self.dim
+        hinge = (n - 1,) if d == 2 else (n - 1, 3)
+        return (("x", (n, d)), ("v", (n, d)), ("kappa_p", hinge), ("q", hinge))
 
     def check_state(self, state: dict) -> None:
         """Raise (``TypeError``/``ValueError`` naming what is wrong) unless ``state`` is a
@@ -684,9 +694,7 @@ class ReducedSegment:
         if missing:
             raise ValueError(f"state lacks {missing}: not a ReducedSegment.get_state()")
         check_same_config(state["config"], self.config)
-        n = self.config.n_nodes
-        for key, shape in (("x", (n, 2)), ("v", (n, 2)), ("kappa_p", (n - 1,)),
-                           ("q", (n - 1,))):
+        for key, shape in self._state_shapes():
             a = np.asarray(state[key])
             if a.shape != shape or a.dtype.kind != "f" or not np.isfinite(a).all():
                 raise ValueError(f"state[{key!r}] must be a finite float array of shape "
@@ -698,8 +706,8 @@ class ReducedSegment:
         check_int("state['steps']", state["steps"], 0, None)
         check_real("state['vacuum']", state["vacuum"], 0.0, 1.0)
         check_real("state['payload']", state["payload"], 0.0, None)
-        check_real("state['tendon']", state["tendon"], 0.0, None)
-        as_vector("state['tip_force']", state["tip_force"], 2)
+        self._check_tendon_state(state["tendon"])
+        as_vector("state['tip_force']", state["tip_force"], self.dim)
 
     def set_state(self, state: dict) -> None:
         """Restore a state from :meth:`get_state` (checked first by :meth:`check_state`:
@@ -715,7 +723,7 @@ class ReducedSegment:
         self._vacuum = float(state["vacuum"])
         self._tip_force = np.array(state["tip_force"], dtype=float)
         self._payload = float(state["payload"])
-        self._tension = float(state["tendon"])
+        self._restore_tendon_state(state["tendon"])
         self._apply()
 
 
@@ -912,62 +920,19 @@ class ReducedSegment3D(ReducedSegment):
         return e
 
     # ------------------------------------------------------------------ state
-    def get_state(self) -> dict:
-        """Full state (restoring it continues the same trajectory bit for bit); the
-        ``tendon`` entry holds every tendon's tension."""
-        return {"x": self._x.copy(), "v": self._v.copy(), "kappa_p": self._kp.copy(),
-                "q": self._q.copy(), "shortening": float(self._st[0]),
-                "peak_shortening": float(self._st[1]), "steps": self._steps,
-                "vacuum": self._vacuum, "tip_force": self._tip_force.copy(),
-                "payload": self._payload, "tendon": self._tensions.copy(),
-                "config": self.config}
+    # (get_state, check_state, set_state: the planar class's; the ``tendon`` entry holds
+    # every tendon's tension)
+    def _tendon_state(self):
+        return self._tensions.copy()
 
-    def check_state(self, state: dict) -> None:
-        """Raise (naming what is wrong) unless ``state`` is a :meth:`get_state` of a
-        segment of the same configuration. Changes nothing."""
-        if not isinstance(state, dict):
-            raise TypeError(f"state must be a dict from ReducedSegment.get_state(), got "
-                            f"{type(state).__name__}")
-        missing = [k for k in self._KEYS if k not in state]
-        if missing:
-            raise ValueError(f"state lacks {missing}: not a ReducedSegment.get_state()")
-        check_same_config(state["config"], self.config)
-        n = self.config.n_nodes
-        for key, shape in (("x", (n, 3)), ("v", (n, 3)), ("kappa_p", (n - 1, 3)),
-                           ("q", (n - 1, 3))):
-            a = np.asarray(state[key])
-            if a.shape != shape or a.dtype.kind != "f" or not np.isfinite(a).all():
-                raise ValueError(f"state[{key!r}] must be a finite float array of shape "
-                                 f"{shape}, got shape {a.shape}")
-        if not np.array_equal(np.asarray(state["x"])[0], self._x[0]):
-            raise ValueError("state['x'][0] moves the clamped base node")
-        check_real("state['shortening']", state["shortening"], -0.5, 0.5)
-        check_real("state['peak_shortening']", state["peak_shortening"], -0.5, 0.5)
-        check_int("state['steps']", state["steps"], 0, None)
-        check_real("state['vacuum']", state["vacuum"], 0.0, 1.0)
-        check_real("state['payload']", state["payload"], 0.0, None)
-        t = np.asarray(state["tendon"], dtype=float).reshape(-1)
+    def _check_tendon_state(self, value) -> None:
+        t = np.asarray(value, dtype=float).reshape(-1)
         if t.shape != (self.n_tendons,) or not np.isfinite(t).all() or (t < 0).any():
             raise ValueError(f"state['tendon'] must be {self.n_tendons} tensions >= 0 N, got "
-                             f"{state['tendon']!r}")
-        as_vector("state['tip_force']", state["tip_force"], 3)
+                             f"{value!r}")
 
-    def set_state(self, state: dict) -> None:
-        """Restore a state from :meth:`get_state` (checked first: a refused state leaves
-        the segment unchanged)."""
-        self.check_state(state)
-        self._x[:] = state["x"]
-        self._v[:] = state["v"]
-        self._kp[:] = state["kappa_p"]
-        self._q[:] = state["q"]
-        self._st[0] = state["shortening"]
-        self._st[1] = state["peak_shortening"]
-        self._steps = int(state["steps"])
-        self._vacuum = float(state["vacuum"])
-        self._tip_force = np.array(state["tip_force"], dtype=float)
-        self._payload = float(state["payload"])
-        self._tensions = np.array(state["tendon"], dtype=float).reshape(-1)
-        self._apply()
+    def _restore_tendon_state(self, value) -> None:
+        self._tensions = np.array(value, dtype=float).reshape(-1)
 
 
 #: the state arrays of a segment that the batched kernel takes, in its order

@@ -75,6 +75,19 @@ _DERIVED_FROM: dict[str, tuple[str, ...]] = {
 _DERIVED = tuple(dict.fromkeys(k for ks in _DERIVED_FROM.values() for k in ks))
 
 
+def rest_frame(axis) -> np.ndarray:
+    """Rest frame of a segment along the unit vector ``axis``, rows: (axis, left normal) in
+    2D; (axis, n1, n2) in 3D, ``n1`` the world axis least aligned with ``axis``,
+    projected and normalised, ``n2 = axis x n1``."""
+    a = np.asarray(axis, dtype=float)
+    if a.shape == (2,):
+        return np.array([a, [-a[1], a[0]]])
+    e = np.eye(3)[int(np.argmin(np.abs(a)))]
+    n1 = e - _dm.dot(e, a) * a
+    n1 /= _dm.norm(n1)
+    return np.array([a, n1, np.cross(a, n1)])
+
+
 @dataclass(frozen=True)
 class SegmentConfig:
     """Parameters of a jamming segment, planar or 3D (SI units throughout).
@@ -538,13 +551,7 @@ class SegmentConfig:
         """Rest frame, rows (axis, n1, n2) in 3D (n1, n2 transverse, ``n2 = axis x n1``;
         ``n1`` is the world axis least aligned with the segment's, projected); in 2D rows
         (axis, left normal)."""
-        a = np.asarray(self.axis)
-        if self.dim == 2:
-            return np.array([a, [-a[1], a[0]]])
-        e = np.eye(3)[int(np.argmin(np.abs(a)))]
-        n1 = e - _dm.dot(e, a) * a
-        n1 /= _dm.norm(n1)
-        return np.array([a, n1, np.cross(a, n1)])
+        return rest_frame(self.axis)
 
     @classmethod
     def proposal(cls) -> SegmentConfig:

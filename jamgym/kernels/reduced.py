@@ -116,26 +116,33 @@ def _band_add(A, r, c, val):
 
 
 @njit(cache=True)
-def band_solve(A, b):
-    """Solve the banded system in place (LU without pivoting; ``A[i, BW + j - i]`` holds
-    entry (i, j)); ``b`` becomes the solution. Returns False on a zero pivot."""
+def band_solve_w(A, b, bw):
+    """Solve the banded system of half bandwidth ``bw`` in place (LU without pivoting;
+    ``A[i, bw + j - i]`` holds entry (i, j)); ``b`` becomes the solution. Returns False on
+    a zero pivot. (Shared with the 3D kernel.)"""
     n = b.shape[0]
     for k in range(n):
-        piv = A[k, BW]
+        piv = A[k, bw]
         if piv == 0.0 or not math.isfinite(piv):
             return False
-        for i in range(k + 1, min(n, k + BW + 1)):
-            lik = A[i, BW + k - i] / piv
+        for i in range(k + 1, min(n, k + bw + 1)):
+            lik = A[i, bw + k - i] / piv
             if lik != 0.0:
-                for j in range(k, min(n, k + BW + 1)):
-                    A[i, BW + j - i] -= lik * A[k, BW + j - k]
+                for j in range(k, min(n, k + bw + 1)):
+                    A[i, bw + j - i] -= lik * A[k, bw + j - k]
                 b[i] -= lik * b[k]
     for k in range(n - 1, -1, -1):
         s = b[k]
-        for j in range(k + 1, min(n, k + BW + 1)):
-            s -= A[k, BW + j - k] * b[j]
-        b[k] = s / A[k, BW]
+        for j in range(k + 1, min(n, k + bw + 1)):
+            s -= A[k, bw + j - k] * b[j]
+        b[k] = s / A[k, bw]
     return True
+
+
+@njit(cache=True)
+def band_solve(A, b):
+    """:func:`band_solve_w` at this kernel's half bandwidth ``BW``."""
+    return band_solve_w(A, b, BW)
 
 
 @njit(cache=True)

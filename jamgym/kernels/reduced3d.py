@@ -48,6 +48,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .reduced import band_solve_w
+
 (P_DT, P_THETA, P_EIC, P_EIS, P_H, P_MY, P_KAX, P_DX, P_TAUB, P_TAUA, P_ALPHA, P_GX, P_GY,
  P_GZ, P_FX, P_FY, P_FZ, P_CX, P_CY, P_CZ, P_RELAX, P_EPS, P_EPSRATE, P_TOL, P_VMAX,
  P_MAXIT, P_COMPACT, P_ADDED, P_MSCALE, P_GEOM) = range(30)
@@ -258,25 +260,8 @@ def _band_add(A, r, c, val):
 
 @njit(cache=True)
 def band_solve(A, b):
-    """Solve the banded system in place (LU without pivoting; ``A[i, BW + j - i]`` holds
-    entry (i, j)); ``b`` becomes the solution. Returns False on a zero pivot."""
-    n = b.shape[0]
-    for k in range(n):
-        piv = A[k, BW]
-        if piv == 0.0 or not math.isfinite(piv):
-            return False
-        for i in range(k + 1, min(n, k + BW + 1)):
-            lik = A[i, BW + k - i] / piv
-            if lik != 0.0:
-                for j in range(k, min(n, k + BW + 1)):
-                    A[i, BW + j - i] -= lik * A[k, BW + j - k]
-                b[i] -= lik * b[k]
-    for k in range(n - 1, -1, -1):
-        s = b[k]
-        for j in range(k + 1, min(n, k + BW + 1)):
-            s -= A[k, BW + j - k] * b[j]
-        b[k] = s / A[k, BW]
-    return True
+    """The planar kernel's banded solve at this kernel's half bandwidth ``BW``."""
+    return band_solve_w(A, b, BW)
 
 
 @njit(cache=True)
