@@ -186,15 +186,25 @@ def _hinge(par, h, lb, i, xt, x1, kp, q, kap0, w, f9, jac):
     hard = par[P_H]
     my = par[P_MY]
     B = w[9:12]
-    Bp = w[24:27]
-    _bmat(x1, i, par, w, Bp)
-    kap1 = w[3]
-    for d in range(3):
-        kap1[d] = w[2, d] / lb
     _bmat(xt, i, par, w, B)
     kap = w[4]
     for d in range(3):
         kap[d] = w[2, d] / lb
+    # the step's end: the trial itself for implicit Euler (x1 == xt bit for bit)
+    kap1 = w[3]
+    Bp = B
+    if th == 1.0:
+        for d in range(3):
+            kap1[d] = kap[d]
+    else:
+        if jac:
+            Bp = w[24:27]
+            _bmat(x1, i, par, w, Bp)
+        else:
+            _edges(x1, i, par, w[0], w[1])
+            binormal(w[0], w[1], w[2])
+        for d in range(3):
+            kap1[d] = w[2, d] / lb
     sig = w[5]
     kpn = w[6]
     qn = w[7]
@@ -230,14 +240,17 @@ def _hinge(par, h, lb, i, xt, x1, kp, q, kap0, w, f9, jac):
             for c in range(3):
                 nrc = nn_[r] * nn_[c]
                 C[r, c] -= a1 * nrc + a2 * ((1.0 if r == c else 0.0) - nrc)
+    CB = w[27:30]  # C B, then K = th (th B^T C B + cd B^T Bp) / lb
+    for r in range(3):
+        for b in range(9):
+            CB[r, b] = C[r, 0] * B[0, b] + C[r, 1] * B[1, b] + C[r, 2] * B[2, b]
     K = w[15:24]
     for a in range(9):
         for b in range(9):
             sm = 0.0
             sd = 0.0
             for r in range(3):
-                cb = C[r, 0] * B[0, b] + C[r, 1] * B[1, b] + C[r, 2] * B[2, b]
-                sm += B[r, a] * cb
+                sm += B[r, a] * CB[r, b]
                 sd += B[r, a] * Bp[r, b]
             K[a, b] = th * (th * sm + cd * sd) / lb
 
