@@ -413,21 +413,29 @@ class ReducedSegment:
             return super().__new__(ReducedSegment3D)  # a 3D config: the 3D chain
         return super().__new__(cls)
 
+    #: the dimension of the chain and its kernel module (the planar class; the 3D class
+    #: sets its own)
+    _DIM = 2
+    _K = _rk
+
     def __init__(self, config: ReducedConfig | None = None, seed: int = 0) -> None:
-        self.config = cfg = ReducedConfig() if config is None else config
+        self.config = cfg = ReducedConfig(dim=self._DIM) if config is None else config
         if not isinstance(cfg, ReducedConfig):
             raise TypeError(f"config must be a ReducedConfig, got {type(cfg).__name__}")
-        if cfg.dim != 2:
-            raise ValueError(f"ReducedConfig.dim={cfg.dim}: the planar chain needs dim=2 "
-                             "(ReducedSegment(config) builds the 3D chain for dim=3)")
+        if cfg.dim != self._DIM:
+            raise ValueError(f"ReducedConfig.dim={cfg.dim}: {type(self).__name__} needs "
+                             f"dim={self._DIM} (ReducedSegment(config) builds the chain of "
+                             "config.dim)")
         self.seed = int(seed)
-        n = cfg.n_nodes
-        self._a = np.asarray(cfg.axis, dtype=float)
-        self._nrm = np.array([-self._a[1], self._a[0]])
+        n, d, K = cfg.n_nodes, self._DIM, self._K
+        self._frame = cfg.frame  # rows: axis, normal(s)
+        self._a = self._frame[0]
+        self._nrm = self._bend_normal()
         self._x = np.ascontiguousarray(np.arange(n)[:, None] * cfg.dx * self._a[None, :])
-        self._v = np.zeros((n, 2))
-        self._kp = np.zeros(n - 1)
-        self._q = np.zeros(n - 1)
+        self._v = np.zeros((n, d))
+        hinge = (n - 1,) if d == 2 else (n - 1, 3)  # plastic curvature: scalar or vector
+        self._kp = np.zeros(hinge)
+        self._q = np.zeros(hinge)
         self._st = np.zeros(2)  # axial shortening strain, its largest value so far
         m = np.full(n, cfg.mass / (n - 1))
         m[0] *= 0.5
@@ -437,42 +445,63 @@ class ReducedSegment:
         self._lbar = np.full(n - 1, cfg.dx)
         self._lbar[0] = 0.5 * cfg.dx
         self._vacuum = 0.0
-        self._tip_force = np.zeros(2)
+        self._tip_force = np.zeros(d)
         self._payload = 0.0
-        self._tension = 0.0
         self._steps = 0
         self._stats = np.zeros(1, dtype=np.int64)  # steps split into sub-steps
-        self._par = np.zeros(_rk.N_PAR)
-        p = self._par
-        p[_rk.P_DT] = cfg.dt
-        p[_rk.P_THETA] = 1.0 if cfg.integrator == "euler" else 0.5
-        p[_rk.P_EIC] = cfg.core_EI
-        p[_rk.P_DX] = cfg.dx
-        p[_rk.P_TAUB] = cfg.bending_retardation
-        p[_rk.P_TAUA] = cfg.axial_retardation
-        p[_rk.P_ALPHA] = cfg.damping_rate
-        p[_rk.P_GX], p[_rk.P_GY] = cfg.gravity
-        p[_rk.P_AX], p[_rk.P_AY] = self.tendon_anchor
-        p[_rk.P_CX], p[_rk.P_CY] = self._a * cfg.dx
-        p[_rk.P_EPSRATE] = math.inf if cfg.shortening_time == 0 else 1.0 / cfg.shortening_time
-        p[_rk.P_TOL] = cfg.newton_tol * cfg.length
-        p[_rk.P_VMAX] = self.MAX_SPEED
-        p[_rk.P_MAXIT] = cfg.max_newton
-        p[_rk.P_COMPACT] = cfg.compaction
-        p[_rk.P_ADDED] = cfg.added_mass / (n - 1)
+        self._init_tendons()
+        self._par = p = np.zeros(K.N_PAR)
+        p[K.P_DT] = cfg.dt
+        p[K.P_THETA] = 1.0 if cfg.integrator == "euler" else 0.5
+        p[K.P_EIC] = cfg.core_EI
+        p[K.P_DX] = cfg.dx
+        p[K.P_TAUB] = cfg.bending_retardation
+        p[K.P_TAUA] = cfg.axial_retardation
+        p[K.P_ALPHA] = cfg.damping_rate
+        p[K.P_GX:K.P_GX + d] = cfg.gravity
+        p[K.P_CX:K.P_CX + d] = self._a * cfg.dx
+        p[K.P_EPSRATE] = math.inf if cfg.shortening_time == 0 else 1.0 / cfg.shortening_time
+        p[K.P_TOL] = cfg.newton_tol * cfg.length
+        p[K.P_VMAX] = self.MAX_SPEED
+        p[K.P_MAXIT] = cfg.max_newton
+        p[K.P_COMPACT] = cfg.compaction
+        p[K.P_ADDED] = cfg.added_mass / (n - 1)
+        self._init_par(p)
         self._apply()
+
+    # what differs between the planar and the 3D chain (the 3D class overrides these)
+    def _bend_normal(self) -> np.ndarray:
+        """The direction of tip deflections: the left normal of the axis."""
+        return self._frame[1]
+
+    def _init_tendons(self) -> None:
+        self._tension = 0.0
+
+    def _init_par(self, p: np.ndarray) -> None:
+        p[_rk.P_AX], p[_rk.P_AY] = self.tendon_anchor
+
+    def _apply_tendons(self) -> None:
+        self._par[_rk.P_T] = self._tension
+
+    def _run(self, n: int) -> tuple[int, int, int]:
+        return _rk.run_reduced(n, self._par, self._mass, self._lbar, self._x, self._v,
+                               self._kp, self._q, self._st, self._stats)
+
+    def _energy_into(self, out: np.ndarray) -> None:
+        _rk.reduced_energy(self._par, self._mass, self._lbar, self._x, self._v, self._kp,
+                           self._q, self._st, out)
 
     # ------------------------------------------------------------------ parameters
     def _apply(self) -> None:
-        cfg, p, v = self.config, self._par, self._vacuum
-        p[_rk.P_EIS] = cfg.sleeve_EI(v)
-        p[_rk.P_KAX] = cfg.axial_stiffness(v) / cfg.dx
-        p[_rk.P_H] = cfg.hardening_modulus(v)
-        p[_rk.P_MY] = cfg.yield_moment(v)
-        p[_rk.P_RELAX] = cfg.vent_relax_rate * (1.0 - cfg.stiffness_shape(v))
-        p[_rk.P_EPS] = cfg.shortening(v)
-        p[_rk.P_FX], p[_rk.P_FY] = self._tip_force
-        p[_rk.P_T] = self._tension
+        cfg, p, v, K = self.config, self._par, self._vacuum, self._K
+        p[K.P_EIS] = cfg.sleeve_EI(v)
+        p[K.P_KAX] = cfg.axial_stiffness(v) / cfg.dx
+        p[K.P_H] = cfg.hardening_modulus(v)
+        p[K.P_MY] = cfg.yield_moment(v)
+        p[K.P_RELAX] = cfg.vent_relax_rate * (1.0 - cfg.stiffness_shape(v))
+        p[K.P_EPS] = cfg.shortening(v)
+        p[K.P_FX:K.P_FX + self._DIM] = self._tip_force
+        self._apply_tendons()
         self._mass[:] = self._node_mass
         self._mass[-1] += self._payload
 
@@ -488,10 +517,11 @@ class ReducedSegment:
         return self._vacuum
 
     def set_tip_force(self, force) -> None:
-        """External force on the tip node, N (world frame, 2 components)."""
+        """External force on the tip node, N (world frame, ``dim`` components)."""
+        d = self._DIM
         f = np.asarray(force, dtype=float)
-        if f.shape != (2,) or not np.isfinite(f).all():
-            raise ValueError(f"tip force must be 2 finite components, got {force!r}")
+        if f.shape != (d,) or not np.isfinite(f).all():
+            raise ValueError(f"tip force must be {d} finite components, got {force!r}")
         self._tip_force = f.copy()
         self._apply()
 
@@ -540,9 +570,7 @@ class ReducedSegment:
         n = check_int("n", n, 0, None)
         if n == 0:
             return
-        status, done, node = _rk.run_reduced(n, self._par, self._mass, self._lbar, self._x,
-                                             self._v, self._kp, self._q, self._st,
-                                             self._stats)
+        status, done, node = self._run(n)
         err = self._advanced(status, done, node)
         if err is not None:
             raise err
@@ -550,12 +578,13 @@ class ReducedSegment:
     def _advanced(self, status: int, done: int, node: int) -> SimulationError | None:
         """Count ``done`` steps; the error of a failed step (kernel ``status``), or None."""
         self._steps += int(done)
-        if status == _rk.OK:
+        K = self._K
+        if status == K.OK:
             return None
         what = (f"node {node} became non-finite or faster than {self.MAX_SPEED:g} m/s"
-                if status == _rk.NONFINITE else
+                if status == K.NONFINITE else
                 f"Newton's method did not converge in {self.config.max_newton} "
-                f"iterations, even in {2 ** _rk.MAX_SPLIT} sub-steps")
+                f"iterations, even in {2 ** K.MAX_SPLIT} sub-steps")
         return SimulationError(
             f"reduced segment diverged: {what} at step {self._steps + 1} (t = "
             f"{self.time:.6g} s); reduce dt (now {self.config.dt:g} s) or check the loads",
@@ -585,18 +614,19 @@ class ReducedSegment:
     # ------------------------------------------------------------------ observation
     @property
     def dim(self) -> int:
-        """2 (planar)."""
-        return 2
+        """2 (planar) or 3."""
+        return self._DIM
 
     @property
     def normal(self) -> np.ndarray:
-        """Left normal of the rest axis: the direction of tip deflections."""
+        """The direction of tip deflections: the left normal of the rest axis (2D);
+        ``cos(bend_direction) n1 + sin(bend_direction) n2`` (3D)."""
         return self._nrm.copy()
 
     @property
     def frame(self) -> np.ndarray:
-        """Rest frame rows (axis, left normal)."""
-        return np.array([self._a, self._nrm])
+        """Rest frame rows: (axis, left normal) in 2D, (axis, n1, n2) in 3D."""
+        return self._frame.copy()
 
     @property
     def mass(self) -> float:
@@ -635,8 +665,9 @@ class ReducedSegment:
         return self._kp.copy()
 
     def sleeve_moment(self) -> np.ndarray:
-        """Elastic sleeve moment ``EI_s(v) (kappa - kappa_p)`` at each hinge, N m."""
-        return self._par[_rk.P_EIS] * (self.curvature() - self._kp)
+        """Elastic sleeve moment ``EI_s(v) (kappa - kappa_p)`` at each hinge, N m (3D: a
+        vector per hinge)."""
+        return self._par[self._K.P_EIS] * (self.curvature() - self._kp)
 
     @property
     def shortening(self) -> float:
@@ -647,10 +678,10 @@ class ReducedSegment:
         """Energy by kind, J: kinetic, bond (axial springs), bending (core and sleeve,
         elastic), hardening (stored by kinematic hardening), gravity (relative to the
         origin, payload included), load (potential of the tip force and the tendon), total.
+        3D: kinetic with the scaled inertia, gravity with the true masses.
         """
         out = np.zeros(6)
-        _rk.reduced_energy(self._par, self._mass, self._lbar, self._x, self._v, self._kp,
-                           self._q, self._st, out)
+        self._energy_into(out)
         e = dict(zip(("kinetic", "bond", "bending", "hardening", "gravity", "load"),
                      (float(z) for z in out), strict=True))
         e["total"] = float(sum(e.values()))
@@ -738,83 +769,38 @@ class ReducedSegment3D(ReducedSegment):
     3D DEM segment; weights are the true masses.
     """
 
-    def __init__(self, config: ReducedConfig | None = None, seed: int = 0) -> None:
-        self.config = cfg = ReducedConfig(dim=3) if config is None else config
-        if not isinstance(cfg, ReducedConfig):
-            raise TypeError(f"config must be a ReducedConfig, got {type(cfg).__name__}")
-        if cfg.dim != 3:
-            raise ValueError(f"ReducedConfig.dim={cfg.dim}: ReducedSegment3D needs dim=3")
-        self.seed = int(seed)
-        n = cfg.n_nodes
-        self._frame = cfg.frame
-        self._a = self._frame[0]
-        phi = cfg.bend_direction
-        self._nrm = math.cos(phi) * self._frame[1] + math.sin(phi) * self._frame[2]
-        self._x = np.ascontiguousarray(np.arange(n)[:, None] * cfg.dx * self._a[None, :])
-        self._v = np.zeros((n, 3))
-        self._kp = np.zeros((n - 1, 3))
-        self._q = np.zeros((n - 1, 3))
-        self._st = np.zeros(2)
-        m = np.full(n, cfg.mass / (n - 1))
-        m[0] *= 0.5
-        m[-1] *= 0.5
-        self._node_mass = m
-        self._mass = m.copy()
-        self._lbar = np.full(n - 1, cfg.dx)
-        self._lbar[0] = 0.5 * cfg.dx
+    _DIM = 3
+    _K = _rk3
+
+    def _bend_normal(self) -> np.ndarray:
+        """``cos(bend_direction) n1 + sin(bend_direction) n2``."""
+        phi = self.config.bend_direction
+        return math.cos(phi) * self._frame[1] + math.sin(phi) * self._frame[2]
+
+    def _init_tendons(self) -> None:
+        cfg = self.config
         ang = np.asarray(cfg.tendon_angles)
         self._anchors = cfg.tendon_offset * (np.cos(ang)[:, None] * self._frame[1][None, :]
                                              + np.sin(ang)[:, None] * self._frame[2][None, :])
-        self._tend = np.zeros((len(ang), 4))
+        self._tend = np.zeros((len(ang), 4))  # anchor, tension
         self._tend[:, :3] = self._anchors
         self._tensions = np.zeros(len(ang))
-        self._vacuum = 0.0
-        self._tip_force = np.zeros(3)
-        self._payload = 0.0
-        self._steps = 0
-        self._stats = np.zeros(1, dtype=np.int64)
-        self._par = np.zeros(_rk3.N_PAR)
-        p = self._par
-        p[_rk3.P_DT] = cfg.dt
-        p[_rk3.P_THETA] = 1.0 if cfg.integrator == "euler" else 0.5
-        p[_rk3.P_EIC] = cfg.core_EI
-        p[_rk3.P_DX] = cfg.dx
-        p[_rk3.P_TAUB] = cfg.bending_retardation
-        p[_rk3.P_TAUA] = cfg.axial_retardation
-        p[_rk3.P_ALPHA] = cfg.damping_rate
-        p[_rk3.P_GX:_rk3.P_GZ + 1] = cfg.gravity
-        p[_rk3.P_CX:_rk3.P_CZ + 1] = self._a * cfg.dx
-        p[_rk3.P_EPSRATE] = math.inf if cfg.shortening_time == 0 else 1.0 / cfg.shortening_time
-        p[_rk3.P_TOL] = cfg.newton_tol * cfg.length
-        p[_rk3.P_VMAX] = self.MAX_SPEED
-        p[_rk3.P_MAXIT] = cfg.max_newton
-        p[_rk3.P_COMPACT] = cfg.compaction
-        p[_rk3.P_ADDED] = cfg.added_mass / (n - 1)
-        p[_rk3.P_MSCALE] = cfg.mass_scaling
-        self._apply()
 
-    def _apply(self) -> None:
-        cfg, p, v = self.config, self._par, self._vacuum
-        p[_rk3.P_EIS] = cfg.sleeve_EI(v)
-        p[_rk3.P_KAX] = cfg.axial_stiffness(v) / cfg.dx
-        p[_rk3.P_H] = cfg.hardening_modulus(v)
-        p[_rk3.P_MY] = cfg.yield_moment(v)
-        p[_rk3.P_RELAX] = cfg.vent_relax_rate * (1.0 - cfg.stiffness_shape(v))
-        p[_rk3.P_EPS] = cfg.shortening(v)
-        p[_rk3.P_FX:_rk3.P_FZ + 1] = self._tip_force
+    def _init_par(self, p: np.ndarray) -> None:
+        p[_rk3.P_MSCALE] = self.config.mass_scaling
+
+    def _apply_tendons(self) -> None:
         self._tend[:, 3] = self._tensions
-        self._mass[:] = self._node_mass
-        self._mass[-1] += self._payload
+
+    def _run(self, n: int) -> tuple[int, int, int]:
+        return _rk3.run_reduced3(n, self._par, self._tend, self._mass, self._lbar, self._x,
+                                 self._v, self._kp, self._q, self._st, self._stats)
+
+    def _energy_into(self, out: np.ndarray) -> None:
+        _rk3.reduced_energy3(self._par, self._tend, self._mass, self._lbar, self._x, self._v,
+                             self._kp, self._q, self._st, out)
 
     # ------------------------------------------------------------------ loads
-    def set_tip_force(self, force) -> None:
-        """External force on the tip node, N (world frame, 3 components)."""
-        f = np.asarray(force, dtype=float)
-        if f.shape != (3,) or not np.isfinite(f).all():
-            raise ValueError(f"tip force must be 3 finite components, got {force!r}")
-        self._tip_force = f.copy()
-        self._apply()
-
     @property
     def tendon_anchors(self) -> np.ndarray:
         """Anchor of every tendon, m, shape (n_tendons, 3): ``tendon_offset`` from the base
@@ -858,37 +844,7 @@ class ReducedSegment3D(ReducedSegment):
         """Tension of every tendon, N."""
         return self._tensions.copy()
 
-    # ------------------------------------------------------------------ stepping
-    def step(self, n: int = 1) -> None:
-        """Advance ``n`` time steps. Raises :class:`jamgym.SimulationError` (the state
-        stays at the last good step) if a step diverges or Newton fails to converge."""
-        n = check_int("n", n, 0, None)
-        if n == 0:
-            return
-        status, done, node = _rk3.run_reduced3(n, self._par, self._tend, self._mass,
-                                               self._lbar, self._x, self._v, self._kp,
-                                               self._q, self._st, self._stats)
-        err = self._advanced(status, done, node)
-        if err is not None:
-            raise err
-
     # ------------------------------------------------------------------ observation
-    @property
-    def dim(self) -> int:
-        """3."""
-        return 3
-
-    @property
-    def normal(self) -> np.ndarray:
-        """``cos(bend_direction) n1 + sin(bend_direction) n2``: the direction of
-        :meth:`set_tendon_tension`'s bend and of :meth:`tip_deflection`."""
-        return self._nrm.copy()
-
-    @property
-    def frame(self) -> np.ndarray:
-        """Rest frame rows (axis, n1, n2)."""
-        return self._frame.copy()
-
     def tip_deflection(self) -> float:
         """Tip displacement along :attr:`normal`, m."""
         d = self._x[-1] - self._x[0]
@@ -903,21 +859,6 @@ class ReducedSegment3D(ReducedSegment):
         out = np.empty((self.config.n_nodes - 1, 3))
         _rk3.curvatures3(self._x, self._lbar, self._par, out)
         return out
-
-    def sleeve_moment(self) -> np.ndarray:
-        """Elastic sleeve moment vector ``EI_s(v) (kappa - kappa_p)`` at each hinge, N m."""
-        return self._par[_rk3.P_EIS] * (self.curvature() - self._kp)
-
-    def energy(self) -> dict:
-        """Energy by kind, J (as the planar :meth:`ReducedSegment.energy`; kinetic with the
-        scaled inertia, gravity with the true masses)."""
-        out = np.zeros(6)
-        _rk3.reduced_energy3(self._par, self._tend, self._mass, self._lbar, self._x, self._v,
-                             self._kp, self._q, self._st, out)
-        e = dict(zip(("kinetic", "bond", "bending", "hardening", "gravity", "load"),
-                     (float(z) for z in out), strict=True))
-        e["total"] = float(sum(e.values()))
-        return e
 
     # ------------------------------------------------------------------ state
     # (get_state, check_state, set_state: the planar class's; the ``tendon`` entry holds
@@ -935,10 +876,12 @@ class ReducedSegment3D(ReducedSegment):
         self._tensions = np.array(value, dtype=float).reshape(-1)
 
 
-#: the state arrays of a segment that the batched kernel takes, in its order
-_BATCH_COLUMNS = ("_par", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st", "_stats")
-_BATCH_COLUMNS_3D = ("_par", "_tend", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st",
-                     "_stats")
+#: the state arrays of a segment that the batched kernel takes, in its order, and the
+#: kernel, by dimension
+_BATCH = {2: (("_par", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st", "_stats"),
+              _rk.run_reduced_batch),
+          3: (("_par", "_tend", "_mass", "_lbar", "_x", "_v", "_kp", "_q", "_st", "_stats"),
+              _rk3.run_reduced3_batch)}
 #: :func:`step_reduced`'s typed lists of the last few batches (segment ids -> (the arrays,
 #: the lists)); an entry is used only while it holds the very same arrays (the segments
 #: update them in place), so a new segment at an old id rebuilds it
@@ -966,10 +909,10 @@ def step_reduced(segments: Sequence[ReducedSegment], n: int) -> list[SimulationE
     dims = {sg.dim for sg in segs}
     if len(dims) > 1:
         raise ValueError("segments must all be planar or all 3D (got both)")
-    three = dims == {3}
-    columns = _BATCH_COLUMNS_3D if three else _BATCH_COLUMNS
+    dim = dims.pop()
+    columns, kernel = _BATCH[dim]
     arrays = [[getattr(sg, c) for sg in segs] for c in columns]
-    key = (int(three),) + tuple(id(sg) for sg in segs)
+    key = (dim,) + tuple(id(sg) for sg in segs)
     hit = _BATCH_CACHE.get(key)
     if hit is not None and all(a is b for mine, theirs in zip(hit[0], arrays, strict=True)
                                for a, b in zip(mine, theirs, strict=True)):
@@ -985,6 +928,6 @@ def step_reduced(segments: Sequence[ReducedSegment], n: int) -> list[SimulationE
             del _BATCH_CACHE[next(iter(_BATCH_CACHE))]
         _BATCH_CACHE[key] = (arrays, lists)
     out = np.zeros((len(segs), 3), dtype=np.int64)
-    (_rk3.run_reduced3_batch if three else _rk.run_reduced_batch)(n, *lists, out)
+    kernel(n, *lists, out)
     return [sg._advanced(int(o[0]), int(o[1]), int(o[2])) for sg, o in zip(segs, out,
                                                                           strict=True)]
