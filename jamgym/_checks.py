@@ -97,6 +97,19 @@ def as_vector(name: str, value, dim: int) -> np.ndarray:
     return a
 
 
+def check_tendon_angles(name: str, value, dim: int) -> tuple[float, ...]:
+    """Tendon anchor angles, rad: ``value`` (None: the default of ``dim``, one tendon in 2D,
+    four 90 degrees apart in 3D) as a tuple of floats; ``ValueError`` naming ``name``
+    unless there is one finite angle per tendon (exactly one in 2D)."""
+    if value is None:
+        return (0.0,) if dim == 2 else tuple(0.5 * math.pi * k for k in range(4))
+    ang = np.asarray(value, dtype=float).reshape(-1)
+    if len(ang) < 1 or not np.isfinite(ang).all() or (dim == 2 and len(ang) != 1):
+        raise ValueError(f"{name}={value!r} must be one finite angle (rad) per tendon "
+                         "(dim=2: exactly one)")
+    return tuple(float(a) for a in ang)
+
+
 def check_same_config(theirs, mine) -> None:
     """Raise ``ValueError`` naming every field in which the dataclass config ``theirs`` (a
     state's ``"config"``) differs from ``mine``, or that it is another type."""

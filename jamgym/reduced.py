@@ -57,7 +57,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._checks import as_vector, check_choice, check_int, check_real, check_same_config
+from ._checks import (
+    as_vector,
+    check_choice,
+    check_int,
+    check_real,
+    check_same_config,
+    check_tendon_angles,
+)
 from .kernels import reduced as _rk
 from .kernels import reduced3d as _rk3
 from .world import SimulationError
@@ -205,14 +212,8 @@ class ReducedConfig:
                              f"(dim={d})")
         object.__setattr__(self, "axis", tuple(float(a) / n for a in ax))
         check_real(c + "tendon_offset", self.tendon_offset, 0.0, None)
-        if self.tendon_angles is None:
-            object.__setattr__(self, "tendon_angles", (0.0,) if d == 2 else
-                               tuple(0.5 * math.pi * k for k in range(4)))
-        ang = np.asarray(self.tendon_angles, dtype=float).reshape(-1)
-        if len(ang) < 1 or not np.isfinite(ang).all() or (d == 2 and len(ang) != 1):
-            raise ValueError(f"{c}tendon_angles={self.tendon_angles!r} must be one finite "
-                             "angle (rad) per tendon (dim=2: exactly one)")
-        object.__setattr__(self, "tendon_angles", tuple(float(a) for a in ang))
+        object.__setattr__(self, "tendon_angles", check_tendon_angles(
+            c + "tendon_angles", self.tendon_angles, d))
         check_real(c + "bend_direction", self.bend_direction)
         check_real(c + "mass_scaling", self.mass_scaling, 1.0, None)
         check_real(c + "sleeve_EI_vented", self.sleeve_EI_vented, 0.0, None)

@@ -48,6 +48,7 @@ from ._checks import (
     check_int,
     check_real,
     check_same_config,
+    check_tendon_angles,
 )
 from .config import ContactModel
 from .world import World
@@ -315,14 +316,8 @@ class SegmentConfig:
         if self.membrane_node_spacing is not None:
             check_real(c + "membrane_node_spacing", self.membrane_node_spacing,
                        2.0 * self.membrane_node_radius_m, None)
-        if self.tendon_angles is None:
-            object.__setattr__(self, "tendon_angles", (0.0,) if d == 2 else
-                               tuple(0.5 * math.pi * k for k in range(4)))
-        ang = np.asarray(self.tendon_angles, dtype=float).reshape(-1)
-        if len(ang) < 1 or not np.isfinite(ang).all() or (d == 2 and len(ang) != 1):
-            raise ValueError(f"{c}tendon_angles={self.tendon_angles!r} must be one finite "
-                             "angle (rad) per tendon (dim=2: exactly one)")
-        object.__setattr__(self, "tendon_angles", tuple(float(a) for a in ang))
+        object.__setattr__(self, "tendon_angles", check_tendon_angles(
+            c + "tendon_angles", self.tendon_angles, d))
         if d == 3 and self.sleeve and self.bead_layout == "annulus":
             raise ValueError(f"{c}bead_layout='annulus' is the proposal's planar rule; "
                              "dim=3 needs bead_layout='packed'")
