@@ -102,9 +102,9 @@ class ReducedConfig:
             rad (the frame of :attr:`jamgym.SegmentConfig.frame`; default four tendons 90
             degrees apart; 2D: one tendon, ``(0.0,)``).
         bend_direction: *3D* angle of :attr:`ReducedSegment3D.normal` (the direction of
-            ``set_tendon_tension`` and ``tip_deflection``) from n1 toward n2, rad.
-        mass_scaling: factor on the inertia of every node and of the payload, not on their
-            weight (the 3D DEM segment's ``mass_scaling``, 25 by default; 1 in 2D).
+            ``set_tendon_tension`` and ``tip_deflection``) from n1 toward n2, rad (2D: 0).
+        mass_scaling: *3D* factor on the inertia of every node and of the payload, not on
+            their weight (the 3D DEM segment's ``mass_scaling``, 25 by default; 2D: 1).
 
     Sleeve, a vacuum-dependent elastoplastic law per hinge, with the shape
     ``g(v) = v ** exponent`` (power law; exponent 1 = linear)
@@ -214,8 +214,12 @@ class ReducedConfig:
         check_real(c + "tendon_offset", self.tendon_offset, 0.0, None)
         object.__setattr__(self, "tendon_angles", check_tendon_angles(
             c + "tendon_angles", self.tendon_angles, d))
-        check_real(c + "bend_direction", self.bend_direction)
-        check_real(c + "mass_scaling", self.mass_scaling, 1.0, None)
+        if d == 2:  # the planar kernel has no bending direction and no mass scaling
+            check_real(c + "bend_direction", self.bend_direction, 0.0, 0.0)
+            check_real(c + "mass_scaling", self.mass_scaling, 1.0, 1.0)
+        else:
+            check_real(c + "bend_direction", self.bend_direction)
+            check_real(c + "mass_scaling", self.mass_scaling, 1.0, None)
         check_real(c + "sleeve_EI_vented", self.sleeve_EI_vented, 0.0, None)
         check_real(c + "sleeve_EI_jammed", self.sleeve_EI_jammed, 0.0, None)
         check_real(c + "stiffness_exponent", self.stiffness_exponent, 0.0, None, lo_open=True)

@@ -371,6 +371,8 @@ def test_tendons_and_frame_follow_the_dem_segment():
     ({"dim": 3, "gravity": (0.0, -9.81)}, "ReducedConfig.gravity"),
     ({"dim": 2, "tendon_angles": (0.0, 1.0)}, "ReducedConfig.tendon_angles"),
     ({"dim": 3, "mass_scaling": 0.5}, "ReducedConfig.mass_scaling"),
+    ({"dim": 2, "mass_scaling": 25.0}, "ReducedConfig.mass_scaling"),  # no planar scaling
+    ({"dim": 2, "bend_direction": 0.5}, "ReducedConfig.bend_direction"),
 ])
 def test_bad_config_names_the_field(kw, match):
     with pytest.raises(ValueError, match=match):
