@@ -38,7 +38,8 @@ from jamgym._checks import check_int
 __all__ = ["HOLD_RANGE", "TEST_SEEDS", "FIT_SEEDS", "random_actions", "record_episode",
            "compare", "summarize", "record_dem_reference", "load_reference",
            "reference_path", "run_reduced", "REFERENCE_COMMAND", "FIT_FIELDS", "FIT_BOUNDS",
-           "fit_reduced", "plot_episodes", "static_shape", "env_params", "fit_and_write"]
+           "fit_reduced", "plot_episodes", "static_shape", "target_shape", "env_params",
+           "fit_and_write"]
 
 #: control steps a random action is held (inclusive range)
 HOLD_RANGE = (5, 20)
@@ -174,9 +175,7 @@ def static_shape(env, fraction: float | str) -> np.ndarray:
     if isinstance(fraction, str):
         j = int(fraction.split()[-1])
         if env.model == "dem":
-            x = env._target_shape(j)
-            env.reset(seed=0)
-            return env._local(x[1:])
+            return target_shape(env, j)
         load = env._target_load(j)
     else:
         load = float(fraction) * env.max_actuation
@@ -241,22 +240,14 @@ def _dem_static(env_id: str, fraction: float) -> np.ndarray:
     return static_shape(_worker_env(env_id), fraction)
 
 
-class _DemTargets:
-    """A reduced env seen as the DEM for its targets (which are the DEM's)."""
-
-    def __init__(self, env) -> None:
-        self._env = env
-        self.model = "dem"
-        self.actuation = env.actuation
-
-    def _target_shape(self, j: int) -> np.ndarray:
-        return self._env._target_shape(j)
-
-    def reset(self, **kw):
-        return self._env.reset(**kw)
-
-    def _local(self, x):
-        return self._env._local(x)
+def target_shape(env, j: int) -> np.ndarray:
+    """Target ``j`` of ``env`` as a free centreline in its rest frame, L: the DEM's settled
+    shape (shipped), whichever model ``env`` runs (the targets of ``model="reduced"`` are
+    the DEM's), as :func:`static_shape` gives it for ``"target J"`` on the DEM."""
+    env = getattr(env, "unwrapped", env)
+    x = env._target_shape(j)
+    env.reset(seed=0)  # sets the frame's base
+    return env._local(x[1:])
 
 
 def _check_out(out: str | os.PathLike, refuse_existing: str | None) -> Path:
@@ -452,13 +443,12 @@ def fit_reduced(env_id: str, refs: dict[int, dict], fields: Sequence[str] = FIT_
     from jamgym import SimulationError
     from jamgym.calibrate import calibrated_config
 
-    dim = gym.spec(env_id).kwargs.get("config", None)
-    dim = 3 if "3D" in env_id else 2 if dim is None else dim.dim
+    probe = gym.make(env_id, model="reduced", reduced_params=start or {}).unwrapped
     try:
-        base = calibrated_config(dim=dim)
+        base = calibrated_config(dim=probe.config.dim)
     except ValueError:  # no static calibration of this dimension: the env's own start
-        base = gym.make(env_id, model="reduced", reduced_params=start or {}
-                        ).unwrapped.reduced_config
+        base = probe.reduced_config
+    probe.close()
     x0 = {f: float(getattr(base, f)) for f in fields}
     x0.update(start or {})
     unknown = set(fields) - set(FIT_BOUNDS)
@@ -620,7 +610,7 @@ def fit_and_write(out: str | os.PathLike | None = None, max_nfev: int = 40,
     fit_seeds = FIT_SEEDS_3D if three else FIT_SEEDS
     if three:  # the static shapes: the env's targets (the DEM's, shipped)
         dem = gym.make(env_id, model="reduced").unwrapped
-        meta["static"] = {f"target {j}": static_shape(_DemTargets(dem), f"target {j}")
+        meta["static"] = {f"target {j}": target_shape(dem, j)
                           for j in range(len(dem.target_actuations))}
         dem.close()
     if result is None:

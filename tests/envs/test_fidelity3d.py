@@ -123,7 +123,7 @@ def test_the_targets_are_held_as_the_dem_holds_them():
     doc = json.loads(fidelity.ENV_PARAMS_FILE_3D.read_text())
     env = gym.make(ENV, model="reduced").unwrapped
     for j in range(len(env.target_actuations)):
-        dem = fidelity.static_shape(fidelity._DemTargets(env), f"target {j}")
+        dem = fidelity.target_shape(env, j)
         mod = fidelity.static_shape(env, f"target {j}")
         rms = float(np.sqrt(((dem - mod) ** 2).sum(axis=1).mean()))
         assert rms == pytest.approx(doc["static_rms"][f"target {j}"], rel=1e-6, abs=1e-9)
