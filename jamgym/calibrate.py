@@ -757,6 +757,37 @@ STIFFNESS_VACUUMS_3D = (0.0, 0.5, 1.0)
 STIFFNESS_HELDOUT_3D = (0.75,)
 
 
+def _deflection_points(r: Mapping, v: float, f: float, role: str, stage: str, seed: int,
+                       src: str) -> list[DataPoint]:
+    """The finite-tip-load points of DEM row ``r`` (``steady_deflection`` at vacuum ``v``,
+    ``f`` N): its transverse deflection (``role``, ``stage``) and its axial motion (a
+    check)."""
+    return [DataPoint(f"deflection v={v:g} F={f:g}N", "deflection", v, {"tip_force": f},
+                      "deflection", r["deflection"], r["deflection_err"], (seed,), role,
+                      stage, src),
+            DataPoint(f"deflection v={v:g} F={f:g}N axial", "deflection", v,
+                      {"tip_force": f}, "axial", r["axial"], 0.0, (seed,), "check", "", src)]
+
+
+def _jam_cycle_points(r: Mapping, v: float, args: Mapping, fit_damping: bool, seed: int,
+                      src: str) -> list[DataPoint]:
+    """The points of DEM row ``r`` (:func:`jam_cycle` at vacuum ``v`` with ``args``): the
+    shortening (fitted, v > 0), the damping ratio (fitted if ``fit_damping``), frequency,
+    loaded deflection and, with a payload, the axial sag (checks); non-finite ones
+    dropped."""
+    q_roles = [("damping_ratio", "fit" if fit_damping else "check",
+                "damping" if fit_damping else ""), ("frequency", "check", ""),
+               ("loaded_deflection", "check", "")]
+    if v > 0:
+        q_roles = [("shortening", "fit", "shortening")] + q_roles
+    if args["payload"] > 0:
+        q_roles += [("sag_axial", "check", "")]
+    return [DataPoint(f"jam_cycle v={v:g} {q}", "jam_cycle", v, dict(args), q, float(r[q]),
+                      0.0, (seed,), role, stage, src)
+            for q, role, stage in q_roles
+            if r.get(q) is not None and math.isfinite(float(r[q]))]
+
+
 def dem_plan_3d(seed: int = 0) -> list[DemTask]:
     """The DEM measurements of the 3D calibration (packing ``seed``; no committed
     multi-seed sweeps exist in 3D): small-load stiffness at v = 0, 0.5, 1 (and 0.75, held
@@ -798,26 +829,10 @@ def dem_points_3d(rows: Mapping[str, list[dict]], seed: int = 0) -> list[DataPoi
         tag = "jammed" if v == 1.0 else "vented"
         for f in loads:
             for r in ok(f"deflection_{tag}_{f:g}N"):
-                pts.append(DataPoint(f"deflection v={v:g} F={f:g}N", "deflection", v,
-                                     {"tip_force": f}, "deflection", r["deflection"],
-                                     r["deflection_err"], (seed,), "fit", stage, src))
-                pts.append(DataPoint(f"deflection v={v:g} F={f:g}N axial", "deflection", v,
-                                     {"tip_force": f}, "axial", r["axial"], 0.0, (seed,),
-                                     "check", "", src))
+                pts += _deflection_points(r, v, f, "fit", stage, seed, src)
     for v, tag in ((1.0, "jammed"), (0.0, "vented")):
         for r in ok(f"jam_cycle_{tag}"):
-            args = dict(JAM_CYCLE_3D[v])
-            q_roles = [("damping_ratio", "fit", "damping"), ("frequency", "check", ""),
-                       ("loaded_deflection", "check", "")]
-            if v > 0:
-                q_roles = [("shortening", "fit", "shortening")] + q_roles
-            if args["payload"] > 0:
-                q_roles += [("sag_axial", "check", "")]
-            for q, role, stage in q_roles:
-                if r.get(q) is None or not math.isfinite(float(r[q])):
-                    continue
-                pts.append(DataPoint(f"jam_cycle v={v:g} {q}", "jam_cycle", v, args, q,
-                                     float(r[q]), 0.0, (seed,), role, stage, src))
+            pts += _jam_cycle_points(r, v, JAM_CYCLE_3D[v], True, seed, src)
     return pts
 
 
@@ -978,15 +993,9 @@ def dem_points(rows: Mapping[str, list[dict]], seed: int = 0) -> list[DataPoint]
             sel = [r for r in ok(f"deflection_{tag}_{f:g}N") if r["seed"] == seed]
             if not sel:
                 continue
-            r = sel[0]
             role = "heldout" if f in held else "fit"
-            pts.append(DataPoint(f"deflection v={v:g} F={f:g}N", "deflection", v,
-                                 {"tip_force": f}, "deflection", r["deflection"],
-                                 r["deflection_err"], (seed,), role,
-                                 "" if role == "heldout" else stage, src))
-            pts.append(DataPoint(f"deflection v={v:g} F={f:g}N axial", "deflection", v,
-                                 {"tip_force": f}, "axial", r["axial"], 0.0, (seed,),
-                                 "check", "", src))
+            pts += _deflection_points(sel[0], v, f, role, "" if role == "heldout" else stage,
+                                      seed, src)
     sel = [r for r in ok(f"deflection_half_{HALF_LOAD:g}N") if r["seed"] == seed]
     if sel:
         pts.append(DataPoint(f"deflection v=0.5 F={HALF_LOAD:g}N", "deflection", 0.5,
@@ -1002,20 +1011,7 @@ def dem_points(rows: Mapping[str, list[dict]], seed: int = 0) -> list[DataPoint]
         sel = [r for r in ok(f"jam_cycle_{tag}") if r["seed"] == seed]
         if not sel:
             continue
-        r = sel[0]
-        args = dict(JAM_CYCLE[v])
-        q_roles = [("damping_ratio", "fit" if v in (0.0, 1.0) else "check",
-                    "damping" if v in (0.0, 1.0) else ""), ("frequency", "check", ""),
-                   ("loaded_deflection", "check", "")]
-        if v > 0:
-            q_roles = [("shortening", "fit", "shortening")] + q_roles
-        if args["payload"] > 0:
-            q_roles += [("sag_axial", "check", "")]
-        for q, role, stage in q_roles:
-            if r.get(q) is None or not math.isfinite(float(r[q])):
-                continue
-            pts.append(DataPoint(f"jam_cycle v={v:g} {q}", "jam_cycle", v, args, q,
-                                 float(r[q]), 0.0, (seed,), role, stage, src))
+        pts += _jam_cycle_points(sel[0], v, JAM_CYCLE[v], v in (0.0, 1.0), seed, src)
     return pts
 
 
@@ -1167,6 +1163,16 @@ def load_calibration(dim: int = 2, path: str | os.PathLike | None = None) -> dic
     return doc
 
 
+def _config_of(doc: Mapping) -> ReducedConfig:
+    """The :class:`ReducedConfig` a calibration document records (its JSON lists back to
+    tuples)."""
+    d = dict(doc["config"])
+    for k in ("axis", "gravity", "tendon_angles"):
+        if d.get(k) is not None:
+            d[k] = tuple(d[k])
+    return ReducedConfig(**d)
+
+
 def calibrated_config(dim: int = 2, segment_config: SegmentConfig | None = None,
                       **changes) -> ReducedConfig:
     """The :class:`ReducedConfig` calibrated on the DEM default (shipped JSON), with
@@ -1183,11 +1189,8 @@ def calibrated_config(dim: int = 2, segment_config: SegmentConfig | None = None,
             name = "SegmentConfig()" if dim == 2 else "SegmentConfig(dim=3)"
             raise ValueError(f"the {dim}D reduced model is calibrated for {name} only; "
                              "this config differs in " + ", ".join(diff))
-    d = dict(doc["config"])
-    for k in ("axis", "gravity", "tendon_angles"):
-        if d.get(k) is not None:
-            d[k] = tuple(d[k])
-    return ReducedConfig(**d).with_(**changes) if changes else ReducedConfig(**d)
+    cfg = _config_of(doc)
+    return cfg.with_(**changes) if changes else cfg
 
 
 def shipped_points(dim: int = 2) -> list[DataPoint]:
@@ -1206,13 +1209,7 @@ def write_plots(doc: Mapping, out: str | os.PathLike) -> list[Path]:
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    d = dict(doc["config"])
-    for k in ("axis", "gravity"):
-        d[k] = tuple(d[k])
-    for k in ("tendon_angles",):
-        if d.get(k) is not None:
-            d[k] = tuple(d[k])
-    cfg = ReducedConfig(**d)
+    cfg = _config_of(doc)
     proto = ReducedProtocol(**doc["protocol"])
     pts = [p for p in doc["points"]]
     paths = []
