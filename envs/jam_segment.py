@@ -656,10 +656,11 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
                         ) -> ReducedConfig:
         """The reduced model of ``cfg`` with ``params`` (ReducedConfig fields) changed: the
         DEM-calibrated parameters (:func:`jamgym.calibrate.calibrated_config`, shipped) when
-        ``cfg`` is the config they were calibrated on (``SegmentConfig()``), otherwise
-        ``ReducedConfig.from_segment(cfg)``'s uncalibrated placeholders, with a warning; the
-        moving mass estimated from ``cfg`` (:func:`jamgym.reduced.estimate_segment_mass`:
-        no DEM segment is built)."""
+        ``cfg`` is the config they were calibrated on (``SegmentConfig()``,
+        ``SegmentConfig(dim=3)``), otherwise ``ReducedConfig.from_segment(cfg)``'s
+        uncalibrated placeholders, with a warning; their moving mass estimated from ``cfg``
+        (planar: :func:`jamgym.reduced.estimate_segment_mass`, no DEM segment is built;
+        3D: the DEM segment is built once to weigh it, about 20 s)."""
         params = dict(params or {})
         names = [f.name for f in fields(ReducedConfig)]
         unknown = sorted(set(params) - set(names))

@@ -14,6 +14,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+from rollouts import assert_replays_reference
 
 import jamgym  # noqa: F401  (registers the ids)
 from envs import fidelity
@@ -109,25 +110,8 @@ def test_reference_replays_on_the_dem(reference):
     elsewhere within the physical spread. Measured: perturbing the start's particles by
     1e-12 m moves the centreline by 1.9e-3 L and the rewards by 0.32 % within these 10
     steps, so a machine whose last bits differ gets bounds of 0.01 L and 2 %."""
-    from envs import shipped
-
     meta, recs = reference
-    env = gym.make("JamSegment-v1").unwrapped
-    ref = recs[TEST_SEEDS[0]]
-    env.reset(seed=TEST_SEEDS[0])
-    lines, rewards = [fidelity._centreline(env)], []
-    for a in ref["actions"][:10]:
-        rewards.append(env.step(a)[1])
-        lines.append(fidelity._centreline(env))
-    env.close()
-    lines, rewards = np.array(lines), np.array(rewards)
-    if json.dumps(meta["machine"], sort_keys=True) == json.dumps(shipped.machine(),
-                                                                 sort_keys=True):
-        np.testing.assert_allclose(lines, ref["centreline"][:11], atol=1e-6)
-        np.testing.assert_allclose(rewards, ref["reward"][:10], rtol=1e-9, atol=1e-12)
-    else:
-        assert np.abs(lines - ref["centreline"][:11]).max() < 0.01
-        np.testing.assert_allclose(rewards, ref["reward"][:10], rtol=0.02)
+    assert_replays_reference("JamSegment-v1", meta, recs[TEST_SEEDS[0]], 10, 0.01, 0.02)
 
 
 # ------------------------------------------------------------------ the agreement

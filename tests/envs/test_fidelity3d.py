@@ -14,6 +14,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+from rollouts import assert_replays_reference
 
 import jamgym  # noqa: F401  (registers the ids)
 from envs import fidelity
@@ -53,25 +54,8 @@ def test_reference_replays_on_the_dem(reference):
     spread. Measured: a 1e-12 m perturbation of the start's particles moves the
     centreline by 0.0097 L and the rewards by 0.75 % within these 5 steps (0.5 s), so a
     machine whose last bits differ gets bounds of 0.05 L and 4 %."""
-    from envs import shipped
-
     meta, recs = reference
-    env = gym.make(ENV).unwrapped
-    ref = recs[TEST_SEEDS[0]]
-    env.reset(seed=TEST_SEEDS[0])
-    lines, rewards = [fidelity._centreline(env)], []
-    for a in ref["actions"][:5]:
-        rewards.append(env.step(a)[1])
-        lines.append(fidelity._centreline(env))
-    env.close()
-    lines, rewards = np.array(lines), np.array(rewards)
-    if json.dumps(meta["machine"], sort_keys=True) == json.dumps(shipped.machine(),
-                                                                 sort_keys=True):
-        np.testing.assert_allclose(lines, ref["centreline"][:6], atol=1e-6)
-        np.testing.assert_allclose(rewards, ref["reward"][:5], rtol=1e-9, atol=1e-12)
-    else:
-        assert np.abs(lines - ref["centreline"][:6]).max() < 0.05
-        np.testing.assert_allclose(rewards, ref["reward"][:5], rtol=0.04)
+    assert_replays_reference(ENV, meta, recs[TEST_SEEDS[0]], 5, 0.05, 0.04)
 
 
 @pytest.fixture(scope="module")
