@@ -16,3 +16,22 @@ JamSegment-v1:
   n_epochs: 10
   eval_freq: 50000
   checkpoint_freq: 50000
+
+# JamSegment3D-v0 on the reduced model: the planar run's budget and rollouts (1M steps, 8
+# envs x 256 steps per update), with the 3D section's network and learning rate, as a
+# residual on the default PID (the best 3D baseline on the DEM, -7.07 on seeds
+# 20000-20019, docs/results/3d_baselines), 0.3 of the action range either way, as v0's.
+# Model selection on 16 held-out episodes, with the clipped Gaussian's mean (as v1).
+JamSegment3D-v0:
+  n_timesteps: 1000000
+  n_envs: 8
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  eval_freq: 50000
+  eval_episodes: 16
+  checkpoint_freq: 50000
+  residual: pid
+  residual_scale: 0.3
+  eval_deterministic: true
+  eval_expected: true

@@ -12,7 +12,9 @@ by the same open-loop actions:
 - :func:`compare`: the distance between two records of the same seed and actions: per
   step the RMS over the free core nodes of the distance between the two centrelines (in
   ``L``), its time average over the episode, the two returns and their relative
-  difference;
+  difference, and the ratio of the two tip jitters (:func:`tip_jitter`: how hard each
+  model's tip jerks from one control step to the next, which a controller's derivative
+  term feeds on);
 - :func:`record_dem_reference` / :func:`load_reference`: the DEM's records of a set of
   seeds, written as a small ``.npz`` (``envs/data/fidelity_v1.npz`` ships, with the
   command that made it), so a test or a fit needs no DEM run.
@@ -35,8 +37,9 @@ import numpy as np
 
 from jamgym._checks import check_int
 
-__all__ = ["HOLD_RANGE", "TEST_SEEDS", "FIT_SEEDS", "random_actions", "record_episode",
-           "compare", "summarize", "record_dem_reference", "load_reference",
+__all__ = ["HOLD_RANGE", "TEST_SEEDS", "FIT_SEEDS", "STATIC_FRACTIONS", "STATIC_FRACTIONS_3D",
+           "random_actions", "record_episode", "compare", "summarize", "tip_jitter",
+           "record_dem_reference", "load_reference",
            "reference_path", "run_reduced", "REFERENCE_COMMAND", "FIT_FIELDS", "FIT_BOUNDS",
            "fit_reduced", "plot_episodes", "static_shape", "target_shape", "env_params",
            "fit_and_write"]
@@ -122,12 +125,25 @@ def record_episode(env, seed: int, actions: np.ndarray | None = None) -> dict[st
     return rec
 
 
+def tip_jitter(centreline: np.ndarray) -> float:
+    """RMS over an episode of the second difference of the tip position from one control
+    step to the next, ``|x_{k+1} - 2 x_k + x_{k-1}|`` (units of ``L``; ``centreline``
+    ``(T+1, n, dim)`` as :func:`record_episode`'s): the step-to-step jerk of the tip, which
+    a smooth motion keeps small and a ringing one makes large. 0 for fewer than 3 steps."""
+    tip = np.asarray(centreline, dtype=np.float64)[:, -1, :]
+    if len(tip) < 3:
+        return 0.0
+    d2 = tip[2:] - 2.0 * tip[1:-1] + tip[:-2]
+    return float(np.sqrt((d2 * d2).sum(axis=1).mean()))
+
+
 def compare(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, float]:
     """Distance between two records of the same seed and actions (``ref``: the DEM):
     ``distance`` (the time average over steps 1..T of the per-step RMS over free nodes of
     the centreline distance, L), ``distance_max`` (its largest step), ``tip_distance``
     (time-averaged tip distance, L), ``return_ref``, ``return_other``, ``return_rel``
-    (``|R_other - R_ref| / |R_ref|``) and ``unstable`` (either)."""
+    (``|R_other - R_ref| / |R_ref|``), ``jitter_ratio`` (:func:`tip_jitter` of ``other``
+    over ``ref``'s, over the steps both ran) and ``unstable`` (either)."""
     if ref["seed"] != other["seed"] or not np.array_equal(ref["actions"], other["actions"]):
         raise ValueError(f"records of different episodes (seeds {ref['seed']}, "
                          f"{other['seed']}, or different actions)")
@@ -136,10 +152,13 @@ def compare(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, float]:
     per_step = np.sqrt((d * d).sum(axis=2).mean(axis=1))
     tip = np.sqrt((d[:, -1] * d[:, -1]).sum(axis=1))
     r0, r1 = ref["return"], other["return"]
+    j0 = tip_jitter(ref["centreline"][:n])
+    j1 = tip_jitter(other["centreline"][:n])
     return {"seed": int(ref["seed"]), "distance": float(per_step.mean()),
             "distance_max": float(per_step.max()), "tip_distance": float(tip.mean()),
             "return_ref": float(r0), "return_other": float(r1),
             "return_rel": float(abs(r1 - r0) / abs(r0)) if r0 != 0 else math.inf,
+            "jitter_ratio": float(j1 / j0) if j0 > 0 else math.inf,
             "unstable": bool(ref["unstable"] or other["unstable"])}
 
 
@@ -147,7 +166,9 @@ def summarize(rows: Sequence[dict[str, float]]) -> dict[str, Any]:
     """Medians, quartiles and extremes of :func:`compare`'s rows."""
     out: dict[str, Any] = {"episodes": len(rows),
                            "unstable": int(sum(r["unstable"] for r in rows))}
-    for k in ("distance", "distance_max", "tip_distance", "return_rel"):
+    for k in ("distance", "distance_max", "tip_distance", "return_rel", "jitter_ratio"):
+        if not all(k in r for r in rows):  # rows of an older file
+            continue
         v = np.array([r[k] for r in rows])
         out[k] = {"median": float(np.median(v)), "q25": float(np.quantile(v, 0.25)),
                   "q75": float(np.quantile(v, 0.75)), "min": float(v.min()),
@@ -158,6 +179,10 @@ def summarize(rows: Sequence[dict[str, float]]) -> dict[str, Any]:
 #: tendon fractions of the static shapes in the reference: the registered targets' and
 #: the largest tendon, vented (damped settling from the start, as the targets are made)
 STATIC_FRACTIONS = (0.4, 0.6, 0.8, 1.0)
+#: 3D: the vented segment under its first tendon alone (along ``n1``; the targets, shipped,
+#: are the other static shapes): from 0.8 on the DEM folds (the tip near the base's level)
+#: while its third target, the same 3.2 N along the fourth tendon, holds
+STATIC_FRACTIONS_3D = (0.8, 0.9, 1.0)
 
 
 def static_shape(env, fraction: float | str) -> np.ndarray:
@@ -264,11 +289,14 @@ def _check_out(out: str | os.PathLike, refuse_existing: str | None) -> Path:
 def record_dem_reference(env_id: str, seeds: Iterable[int], out: str | os.PathLike,
                          workers: int = 1, progress: bool = True,
                          statics: Sequence[float] = STATIC_FRACTIONS,
-                         episodes: dict[int, dict] | None = None) -> Path:
+                         episodes: dict[int, dict] | None = None,
+                         episodes_meta: dict[str, Any] | None = None) -> Path:
     """Record DEM episodes of ``env_id`` (registered defaults) for ``seeds`` with
     :func:`random_actions`, and the static shapes of :data:`STATIC_FRACTIONS`, and write
     them to ``out`` (``.npz``; refused if it exists). ``episodes``: records already made
-    (by this function on this machine), not run again."""
+    (by this function on this machine), not run again; ``episodes_meta``: the meta of the
+    reference they come from (its commit, date, machine and time are kept as
+    ``episodes_recorded``)."""
     from tqdm.auto import tqdm
 
     out = _check_out(out, "remove it first (it is the reference data)")
@@ -297,13 +325,15 @@ def record_dem_reference(env_id: str, seeds: Iterable[int], out: str | os.PathLi
         for r in results[len(fracs):]:
             recs[r["seed"]] = r
     wall = time.perf_counter() - t0
+    kept = None if episodes_meta is None else \
+        {k: episodes_meta.get(k) for k in ("code_commit", "date", "machine", "wall_s")}
     _write(out, env_id, [recs[s] for s in seeds], dict(zip(fracs, shapes, strict=True)),
-           wall)
+           wall, kept)
     return out
 
 
 def _write(out: Path, env_id: str, recs: list[dict], shapes: dict[float, np.ndarray],
-           wall: float) -> None:
+           wall: float, kept: dict[str, Any] | None = None) -> None:
     from .shipped import _git_commit, machine
 
     arrays: dict[str, np.ndarray] = {}
@@ -324,6 +354,8 @@ def _write(out: Path, env_id: str, recs: list[dict], shapes: dict[float, np.ndar
             "command": reference_command(env_id), "code_commit": _git_commit(),
             "machine": machine(), "wall_s": round(wall, 1),
             "date": time.strftime("%Y-%m-%d")}
+    if kept is not None:
+        meta["episodes_recorded"] = kept
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     np.savez_compressed(out, **arrays)
 
@@ -394,14 +426,16 @@ FIT_BOUNDS = {"sleeve_EI_vented": (1e-5, 1.0), "yield_moment_vented": (1e-5, 1.0
               "sleeve_EI_jammed": (1e-4, 10.0), "stiffness_exponent": (0.05, 20.0),
               "yield_moment_jammed": (1e-4, 10.0), "yield_exponent": (0.02, 20.0),
               "shortening_jammed": (1e-4, 0.2), "shortening_exponent": (0.05, 20.0),
-              "damping_rate": (1e-3, 100.0), "bending_retardation": (1e-7, 0.1),
+              "damping_rate": (1e-3, 100.0), "bending_retardation": (1e-7, 0.3),
+              "axial_retardation": (1e-6, 0.3), "confinement_EI": (1e-5, 0.1),
+              "confinement_moment": (1e-3, 10.0),
               "compaction": (1e-3, 1.0), "mass": (0.02, 1.0),
               "sleeve_EA_jammed": (1.0, 1e5), "added_mass": (1e-3, 0.5)}
 
 
 def _residuals(env, refs: dict[int, dict], node_stride: int, step_stride: int,
                return_weight: float, statics: dict[float, np.ndarray] | None = None,
-               static_weight: float = 1.0) -> np.ndarray:
+               static_weight: float = 1.0, jitter_weight: float = 0.0) -> np.ndarray:
     out = []
     for f, shape in (statics or {}).items():
         d = (static_shape(env, f) - shape)[node_stride - 1::node_stride].ravel()
@@ -416,6 +450,10 @@ def _residuals(env, refs: dict[int, dict], node_stride: int, step_stride: int,
             d = np.full(a.size, 1.0)
         out.append(d / math.sqrt(d.size))
         out.append([return_weight * (rec["return"] - ref["return"]) / abs(ref["return"])])
+        if jitter_weight > 0:  # the log of the jitter ratio (a miss of 2x: 0.69 w)
+            j0 = tip_jitter(ref["centreline"])
+            j1 = tip_jitter(rec["centreline"])
+            out.append([jitter_weight * math.log(max(j1, 1e-12) / max(j0, 1e-12))])
     return np.concatenate(out)
 
 
@@ -423,7 +461,7 @@ def fit_reduced(env_id: str, refs: dict[int, dict], fields: Sequence[str] = FIT_
                 start: dict[str, float] | None = None, node_stride: int = 4,
                 step_stride: int = 2, return_weight: float = 0.3,
                 statics: dict[float, np.ndarray] | None = None, static_weight: float = 1.0,
-                max_nfev: int = 400,
+                jitter_weight: float = 0.0, max_nfev: int = 400,
                 progress: bool = True, log: str | os.PathLike | None = None
                 ) -> dict[str, Any]:
     """Fit ``fields`` of the reduced model (from the calibrated values, or ``start``) to
@@ -432,7 +470,9 @@ def fit_reduced(env_id: str, refs: dict[int, dict], fields: Sequence[str] = FIT_
     node, every ``step_stride``-th step, L, each episode weighted as one) and
     ``return_weight`` times each episode's relative return difference; with ``statics``
     (``{tendon fraction: DEM shape}``, :func:`static_shape`) also the static shapes'
-    differences, each weighted as ``static_weight`` episodes. Returns the fitted
+    differences, each weighted as ``static_weight`` episodes; with ``jitter_weight`` > 0
+    also that times the log of each episode's :func:`tip_jitter` ratio (the model's over
+    the DEM's: its step-to-step jerk, which the distance hardly sees). Returns the fitted
     ``params``, the cost before and after, and the evaluations used. ``log``: a JSON file
     rewritten with the best parameters so far at each improvement."""
     import gymnasium as gym
@@ -489,7 +529,7 @@ def fit_reduced(env_id: str, refs: dict[int, dict], fields: Sequence[str] = FIT_
         env = gym.make(env_id, model="reduced", reduced_params=p).unwrapped
         try:
             r = _residuals(env, refs, node_stride, step_stride, return_weight, statics,
-                           static_weight)
+                           static_weight, jitter_weight)
         except (ValueError, ArithmeticError, SimulationError):
             r = np.full(n_res, 10.0)
         finally:
@@ -582,8 +622,13 @@ def env_params(path: str | os.PathLike | None = None, dim: int = 2) -> dict[str,
 FIT_FIELDS_3D = ("sleeve_EI_vented", "yield_moment_vented", "hardening_ratio",
                  "vent_relax_rate", "sleeve_EI_jammed", "stiffness_exponent",
                  "yield_moment_jammed", "yield_exponent", "shortening_jammed",
-                 "damping_rate")
+                 "damping_rate", "bending_retardation", "axial_retardation",
+                 "confinement_EI", "confinement_moment")
 FIT_SEEDS_3D = FIT_SEEDS[:10]
+#: weight of each 3D fit episode's log jitter ratio (:func:`tip_jitter`): the shipped 3D
+#: fit without it left the model's tip jerking about 2-6 times the DEM's from step to
+#: step, which made the DEM-tuned PID's derivative term unstable on the model
+JITTER_WEIGHT_3D = 0.1
 
 
 def fit_and_write(out: str | os.PathLike | None = None, max_nfev: int = 40,
@@ -608,17 +653,20 @@ def fit_and_write(out: str | os.PathLike | None = None, max_nfev: int = 40,
                      "pass overwrite=True (--overwrite) to replace it")
     meta, refs = load_reference(env_id=env_id)
     fit_seeds = FIT_SEEDS_3D if three else FIT_SEEDS
-    if three:  # the static shapes: the env's targets (the DEM's, shipped)
+    if three:  # the static shapes: the env's targets (the DEM's, shipped) and the first
+        # tendon's alone (the reference's)
         dem = gym.make(env_id, model="reduced").unwrapped
-        meta["static"] = {f"target {j}": target_shape(dem, j)
-                          for j in range(len(dem.target_actuations))}
+        meta["static"] = {**{f"target {j}": target_shape(dem, j)
+                             for j in range(len(dem.target_actuations))}, **meta["static"]}
         dem.close()
     if result is None:
         res = fit_reduced(env_id, {s: refs[s] for s in fit_seeds},
                           fields=FIT_FIELDS_3D if three else FIT_FIELDS,
                           start=env_params(dim=3 if three else 2) if start is None
                           else start, max_nfev=max_nfev, statics=meta["static"],
-                          static_weight=STATIC_WEIGHT, progress=progress)
+                          static_weight=STATIC_WEIGHT,
+                          jitter_weight=JITTER_WEIGHT_3D if three else 0.0,
+                          progress=progress)
     else:
         res = dict(result)
     statics, static_rms = {}, {}
@@ -679,8 +727,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
         return 0
     if a.cmd == "record":
         out = a.out or reference_path(a.env)
-        # the 3D env's tendons share no single pull direction: no static shapes there
-        statics = () if a.env == "JamSegment3D-v0" else STATIC_FRACTIONS
+        # 3D: the first tendon alone (the targets pull along their own directions)
+        statics = STATIC_FRACTIONS_3D if a.env == "JamSegment3D-v0" else STATIC_FRACTIONS
         print(record_dem_reference(a.env, TEST_SEEDS + FIT_SEEDS, out, workers=a.workers,
                                    statics=statics))
         return 0

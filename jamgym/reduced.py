@@ -124,6 +124,13 @@ class ReducedConfig:
         vent_relax_rate: rate at which the sleeve's hardening memory (the back-curvature
             ``q``) fades, 1/s, scaled by ``1 - g_EI(v)`` (0 at full vacuum; 0 disables;
             *placeholder*): a vented sleeve then holds at most ``M_y(v)`` for long.
+        confinement_EI, confinement_moment: the sleeve's confinement (the membrane
+            holding the bead column together), at every vacuum, in parallel with the core
+            and the elastoplastic law: an elastic moment without memory that saturates,
+            ``M_c tanh(EI_B kappa / M_c)``: bending stiffness ``EI_B`` (N m^2; 0: none)
+            at small curvature, at most ``M_c`` (N m; ``inf``: linear). It lets a vented
+            sleeve whose friction yields early (a low ``M_y``, fading) hold a sustained
+            moderate pull, and a pull beyond ``M_c`` fold it, as the DEM's does.
 
     Vacuum-induced axial shortening (the jammed sleeve squeezes the core)
         shortening_jammed: axial strain at v = 1 (compression positive), scaled by
@@ -175,6 +182,8 @@ class ReducedConfig:
     yield_exponent: float = 1.0
     hardening_ratio: float = 0.1
     vent_relax_rate: float = 20.0
+    confinement_EI: float = 0.0
+    confinement_moment: float = math.inf
 
     shortening_jammed: float = 0.01
     shortening_exponent: float = 1.0
@@ -229,6 +238,10 @@ class ReducedConfig:
         check_real(c + "yield_exponent", self.yield_exponent, 0.0, None, lo_open=True)
         check_real(c + "hardening_ratio", self.hardening_ratio, 0.0, 1.0, hi_open=True)
         check_real(c + "vent_relax_rate", self.vent_relax_rate, 0.0, None)
+        check_real(c + "confinement_EI", self.confinement_EI, 0.0, None)
+        if self.confinement_moment != math.inf:  # inf: linear
+            check_real(c + "confinement_moment", self.confinement_moment, 0.0, None,
+                       lo_open=True)
         check_real(c + "shortening_jammed", self.shortening_jammed, -0.5, 0.5)
         check_real(c + "shortening_exponent", self.shortening_exponent, 0.0, None,
                    lo_open=True)
@@ -459,6 +472,8 @@ class ReducedSegment:
         p[K.P_DT] = cfg.dt
         p[K.P_THETA] = 1.0 if cfg.integrator == "euler" else 0.5
         p[K.P_EIC] = cfg.core_EI
+        p[K.P_EIB] = cfg.confinement_EI
+        p[K.P_MC] = cfg.confinement_moment
         p[K.P_DX] = cfg.dx
         p[K.P_TAUB] = cfg.bending_retardation
         p[K.P_TAUA] = cfg.axial_retardation

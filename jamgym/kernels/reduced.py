@@ -33,6 +33,11 @@ shortening strain and the largest shortening strain so far (the compaction memor
 strain relaxes toward ``max(eps(v), compaction * largest)``); ``mass`` (N,) kg (the payload
 included; the added mass ``par[P_ADDED]`` per node, half at the tip, is inertial only);
 ``lbar`` (N-1,) m; ``par`` the float64 parameter vector (``P_*`` columns).
+
+The sleeve's confinement, in parallel with core and elastoplastic sleeve at every hinge:
+a stateless elastic moment that saturates, ``M_c tanh(EI_B kappa / M_c)`` (stiffness
+``EI_B = par[P_EIB]`` at small curvature, at most ``M_c = par[P_MC]``; ``inf``: linear),
+:func:`confinement`.
 """
 
 from __future__ import annotations
@@ -44,8 +49,8 @@ from numba import njit, prange
 
 (P_DT, P_THETA, P_EIC, P_EIS, P_H, P_MY, P_KAX, P_DX, P_TAUB, P_TAUA, P_ALPHA, P_GX, P_GY,
  P_FX, P_FY, P_T, P_AX, P_AY, P_CX, P_CY, P_RELAX, P_EPS, P_EPSRATE, P_TOL, P_VMAX,
- P_MAXIT, P_COMPACT, P_ADDED) = range(28)
-N_PAR = 28
+ P_MAXIT, P_COMPACT, P_ADDED, P_EIB, P_MC) = range(30)
+N_PAR = 30
 
 OK, NONFINITE, NO_CONVERGENCE = 0, 1, 2
 BW = 5  # half bandwidth of the Jacobian in coordinates (a hinge couples 3 nodes)
@@ -55,6 +60,38 @@ TENDON_REG = 0.5
 MAX_UPDATE = 0.25
 #: a step whose Newton solve fails is retried as up to 2^MAX_SPLIT sub-steps
 MAX_SPLIT = 4
+
+
+@njit(cache=True)
+def confinement(kn, eib, mc):
+    """The confinement's moment magnitude at the curvature magnitude ``kn >= 0`` (1/m):
+    ``(M, M / kn, dM/dkn)`` in (N m, N m^2, N m^2), ``M = mc tanh(eib kn / mc)`` (``mc``
+    infinite: ``eib kn``)."""
+    if eib == 0.0:
+        return 0.0, 0.0, 0.0
+    if not mc < math.inf:
+        return eib * kn, eib, eib
+    x = eib * kn / mc
+    t = math.tanh(x)
+    sec = eib if x < 1e-8 else mc * t / kn
+    return mc * t, sec, eib * (1.0 - t * t)
+
+
+@njit(cache=True)
+def confinement_energy(kn, eib, mc):
+    """Energy per unit length of the confinement at the curvature magnitude ``kn``, J/m:
+    ``(mc^2 / eib) log cosh(eib kn / mc)`` (``mc`` infinite: ``eib kn^2 / 2``)."""
+    if eib == 0.0:
+        return 0.0
+    if not mc < math.inf:
+        return 0.5 * eib * kn * kn
+    x = eib * kn / mc
+    if x < 1e-2:  # the series: log cosh x = x^2/2 - x^4/12 + x^6/45 - ...
+        x2 = x * x
+        lc = x2 * (0.5 - x2 * (1.0 / 12.0 - x2 / 45.0))
+    else:
+        lc = x + math.log1p(math.exp(-2.0 * x)) - math.log(2.0)
+    return mc * mc / eib * lc
 
 
 @njit(cache=True)
@@ -152,6 +189,8 @@ def _assemble(par, h, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A
     nn = x0.shape[0]
     th = par[P_THETA]
     eic = par[P_EIC]
+    eib = par[P_EIB]
+    mc = par[P_MC]
     eis = par[P_EIS]
     hard = par[P_H]
     my = par[P_MY]
@@ -250,7 +289,8 @@ def _assemble(par, h, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A
         t1, _, _, _, _ = hinge_angle(x1, i, cx, cy)
         kap1 = 2.0 * t1 / lb
         sig, tang, _, _ = return_map(kap, kp0[i], q0[i], eis, hard, my)
-        M = eic * kap + sig + taub * (eic + eis) * (kap1 - kap0[i]) / h
+        _, csec, ctan = confinement(abs(kap), eib, mc)
+        M = (eic + csec) * kap + sig + taub * (eic + eib + eis) * (kap1 - kap0[i]) / h
         hp = 1.0 + t * t
         hpp = t * hp
         clamp = i == 0
@@ -300,8 +340,8 @@ def _assemble(par, h, mass, lbar, x0, v0, dX, kp0, q0, kap0, len0, L0, xt, x1, A
             node = i - 1 + p
             rows[p] = 2 * (node - 1) if node >= 1 else -1
         mh = M * hp
-        cgg = th * th * ((eic + tang) * hp * hp / lb + M * hpp) \
-            + th * taub * (eic + eis) * hp * hp / (h * lb)
+        cgg = th * th * ((eic + ctan + tang) * hp * hp / lb + M * hpp) \
+            + th * taub * (eic + eib + eis) * hp * hp / (h * lb)
         cgh = th * th * mh
         for p in range(3):
             rp = rows[p]
@@ -485,8 +525,9 @@ def run_reduced(n_steps, par, mass, lbar, x, v, kp, q, st, stats):
 
 @njit(cache=True)
 def reduced_energy(par, mass, lbar, x, v, kp, q, st, out):
-    """Energies (J) into ``out``: kinetic, axial, bending (core and sleeve elastic),
-    hardening (``H q^2 lbar / 2``), gravity (``-m g.x``), load (``-F.x_tip + T |a - x_tip|``).
+    """Energies (J) into ``out``: kinetic, axial, bending (core, confinement and sleeve
+    elastic), hardening (``H q^2 lbar / 2``), gravity (``-m g.x``), load (``-F.x_tip + T
+    |a - x_tip|``).
     """
     nn = x.shape[0]
     kin = 0.0
@@ -506,7 +547,8 @@ def reduced_energy(par, mass, lbar, x, v, kp, q, st, out):
     for i in range(nn - 1):
         t, _, _, _, _ = hinge_angle(x, i, par[P_CX], par[P_CY])
         kap = 2.0 * t / lbar[i]
-        bend += 0.5 * lbar[i] * (par[P_EIC] * kap * kap + par[P_EIS] * (kap - kp[i]) ** 2)
+        bend += 0.5 * lbar[i] * (par[P_EIC] * kap * kap + par[P_EIS] * (kap - kp[i]) ** 2) \
+            + lbar[i] * confinement_energy(abs(kap), par[P_EIB], par[P_MC])
         hardn += 0.5 * lbar[i] * par[P_H] * q[i] * q[i]
     tx = x[nn - 1, 0]
     ty = x[nn - 1, 1]

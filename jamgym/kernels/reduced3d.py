@@ -12,7 +12,9 @@ fixed, the first edge's direction clamped along the axis as the DEM core's) with
   ``M = EI_c kappa + sigma + tau_b (EI_c + EI_s) dkappa/dt`` and the isotropic sleeve
   moment ``sigma = EI_s (kappa - kp)`` bounded by linear kinematic hardening
   ``|sigma - H q| <= M_y`` (radial return; ``kp`` plastic curvature, ``q`` back-curvature,
-  3-vectors in the world frame), and the fading of ``q`` below full vacuum,
+  3-vectors in the world frame), and the fading of ``q`` below full vacuum; in parallel
+  the sleeve's confinement, ``M_c tanh(EI_B |kappa| / M_c)`` along ``kappa`` (the planar
+  kernel's :func:`jamgym.kernels.reduced.confinement`),
 - mass-proportional damping, gravity (on the true masses), a tip force, and any number of
   tendons, each pulling the tip toward its fixed anchor (a linear spring within
   ``TENDON_REG`` node spacings of it).
@@ -48,12 +50,12 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .reduced import band_solve_w
+from .reduced import band_solve_w, confinement, confinement_energy
 
 (P_DT, P_THETA, P_EIC, P_EIS, P_H, P_MY, P_KAX, P_DX, P_TAUB, P_TAUA, P_ALPHA, P_GX, P_GY,
  P_GZ, P_FX, P_FY, P_FZ, P_CX, P_CY, P_CZ, P_RELAX, P_EPS, P_EPSRATE, P_TOL, P_VMAX,
- P_MAXIT, P_COMPACT, P_ADDED, P_MSCALE, P_GEOM) = range(30)
-N_PAR = 30
+ P_MAXIT, P_COMPACT, P_ADDED, P_MSCALE, P_GEOM, P_EIB, P_MC) = range(32)
+N_PAR = 32
 
 OK, NONFINITE, NO_CONVERGENCE = 0, 1, 2
 BW = 8  # half bandwidth of the Jacobian in coordinates (a hinge couples 3 nodes)
@@ -210,14 +212,17 @@ def _hinge(par, h, lb, i, xt, x1, kp, q, kap0, w, f9, jac):
     qn = w[7]
     return_map3(kap, kp, q, eis, hard, my, sig, kpn, qn)
     M = w[8]
-    cd = par[P_TAUB] * (eic + eis) / h
+    eib = par[P_EIB]
+    kn = math.sqrt(kap[0] * kap[0] + kap[1] * kap[1] + kap[2] * kap[2])
+    _, csec, ctan = confinement(kn, eib, par[P_MC])
+    cd = par[P_TAUB] * (eic + eib + eis) / h
     for d in range(3):
-        M[d] = eic * kap[d] + sig[d] + cd * (kap1[d] - kap0[d])
+        M[d] = (eic + csec) * kap[d] + sig[d] + cd * (kap1[d] - kap0[d])
     for a in range(9):
         f9[a] = th * (B[0, a] * M[0] + B[1, a] * M[1] + B[2, a] * M[2])
     if not jac:
         return
-    # material tangent C = EI_c I + C_s + (dashpot) of the moment in kappa
+    # material tangent C = EI_c I + C_s + C_B (confinement) of the moment in kappa
     C = w[12:15]
     xi0 = eis * (kap[0] - kp[0]) - hard * q[0]
     xi1 = eis * (kap[1] - kp[1]) - hard * q[1]
@@ -227,7 +232,11 @@ def _hinge(par, h, lb, i, xt, x1, kp, q, kap0, w, f9, jac):
     plastic = nx - my > 0.0 and den > 0.0 and nx > 0.0
     for r in range(3):
         for c in range(3):
-            C[r, c] = (eic + eis) if r == c else 0.0
+            C[r, c] = (eic + eis + csec) if r == c else 0.0
+    if kn > 0.0 and ctan != csec:  # the confinement: secant across kappa, tangent along
+        for r in range(3):
+            for c in range(3):
+                C[r, c] += (ctan - csec) * kap[r] * kap[c] / (kn * kn)
     if plastic:
         n0 = xi0 / nx
         n1 = xi1 / nx
@@ -590,8 +599,9 @@ def run_reduced3(n_steps, par, tend, mass, lbar, x, v, kp, q, st, stats):
 
 @njit(cache=True)
 def reduced_energy3(par, tend, mass, lbar, x, v, kp, q, st, out):
-    """Energies (J) into ``out``: kinetic, axial, bending (core and sleeve elastic),
-    hardening, gravity (``-m g.x``, true masses), load (tip force and tendons)."""
+    """Energies (J) into ``out``: kinetic, axial, bending (core, confinement and sleeve
+    elastic), hardening, gravity (``-m g.x``, true masses), load (tip force and
+    tendons)."""
     nn = x.shape[0]
     kin = 0.0
     grav = 0.0
@@ -618,6 +628,8 @@ def reduced_energy3(par, tend, mass, lbar, x, v, kp, q, st, out):
             bend += 0.5 * lbar[i] * (par[P_EIC] * kap[i, d] ** 2
                                      + par[P_EIS] * (kap[i, d] - kp[i, d]) ** 2)
             hardn += 0.5 * lbar[i] * par[P_H] * q[i, d] ** 2
+        kn = math.sqrt(kap[i, 0] ** 2 + kap[i, 1] ** 2 + kap[i, 2] ** 2)
+        bend += lbar[i] * confinement_energy(kn, par[P_EIB], par[P_MC])
     load = 0.0
     for d in range(3):
         load -= par[P_FX + d] * x[nn - 1, d]

@@ -14,12 +14,13 @@ DEM's uncompacted vented sleeve gives way under the payload about 3.6 times as f
 v1 0.110 against 0.127), so never-jam and open-loop rank too high on the reduced model.
 
 On the 3D env (DEM: ``docs/results/3d_baselines``, 20 episodes per agent, 2026-12-25) the
-ranking is not met either (Spearman -0.3): the PID, first on the DEM (-7.07), is last on
-the reduced model (-49.7). Once the payload and the lateral load come, it saturates two
-adjacent tendons (a resultant of 5.7 N): the reduced segment folds up toward its base
-(the tip at the base's level) and stays folded, the DEM's bends and holds. The reduced
-model's vented sleeve is fitted to hold the three targets (pulls of 1.6-3.2 N) and to
-random episodes; it has no stiffening that stops a fold under larger pulls.
+ranking is not met either: Spearman 0.7 (before the frictional vented sleeve and the
+confinement of the 3D fit: -0.3, the DEM-tuned PID's derivative term went unstable on
+the model's lightly damped tip and folded it, -49.7 against the DEM's -7.07). Now the
+PID is first on both; the one miss is never-jam, fourth on the DEM (-13.27) and second
+on the model (-7.41): the DEM's vented sleeve gives way under the payload far more (mean
+largest payload deflection 0.19 L against the model's 0.09), its fold load being close to
+the targets' pulls and direction-dependent (envs/data/fidelity_3d.npz's fold shapes).
 """
 
 from __future__ import annotations
@@ -72,11 +73,10 @@ def dem_means(env_id: str) -> dict[str, float]:
         "open-loop -10.57 / -6.84, pid -6.94 / -5.98); the model has no uncompacted "
         "vented sleeve (module docstring)")),
     pytest.param("JamSegment3D-v0", marks=pytest.mark.xfail(
-        strict=True, reason="issue 21 item 4 not met in 3D: Spearman -0.3 (DEM / reduced: "
-        "pid -7.07 / -49.71, open-loop -7.55 / -9.56, always-jam -12.90 / -15.83, "
-        "never-jam -13.27 / -8.57, bang-bang -26.77 / -26.78); the PID saturates two "
-        "tendons against the payload and lateral load, which folds the reduced segment "
-        "and not the DEM's (module docstring)")),
+        strict=True, reason="issue 21 item 4 not met in 3D: Spearman 0.7 (DEM / reduced: "
+        "pid -7.07 / -6.12, open-loop -7.55 / -8.51, always-jam -12.90 / -15.67, "
+        "never-jam -13.27 / -7.41, bang-bang -26.77 / -25.21); the model's vented sleeve "
+        "gives way less under the payload (module docstring)")),
 ])
 def test_baselines_rank_the_same_under_both_models(env_id):
     dem = dem_means(env_id)

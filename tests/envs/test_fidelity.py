@@ -79,6 +79,26 @@ def test_compare_is_the_rms_node_distance_averaged_over_steps():
     assert s["episodes"] == 2 and s["distance"]["max"] == 3.0
 
 
+def test_tip_jitter_is_the_rms_second_difference_of_the_tip():
+    """A tip moving at constant velocity does not jerk; one alternating by +-A from step
+    to step has second differences of 4A; the row's ratio is the model's over the DEM's."""
+    k = np.arange(7)[:, None]
+    line = np.zeros((7, 3, 2))
+    line[:, -1, 0] = 0.01 * k[:, 0]
+    line[:, :, 1] = 0.3
+    assert fidelity.tip_jitter(line) == pytest.approx(0.0, abs=1e-15)
+    shaky = line.copy()
+    shaky[:, -1, 1] += 0.002 * (-1.0) ** k[:, 0]
+    assert fidelity.tip_jitter(shaky) == pytest.approx(0.008, rel=1e-12)
+    assert fidelity.tip_jitter(shaky[:2]) == 0.0
+    acts = random_actions(5, 6, 2)
+    a = {"seed": 5, "actions": acts, "centreline": shaky, "return": -1.0, "unstable": False}
+    twice = line.copy()
+    twice[:, -1, 1] += 0.004 * (-1.0) ** k[:, 0]
+    b = {**a, "centreline": twice}
+    assert compare(a, b)["jitter_ratio"] == pytest.approx(2.0, rel=1e-12)
+
+
 # ------------------------------------------------------------------ the reference
 def test_reference_holds_the_test_and_fit_episodes(reference):
     meta, recs = reference

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from jamgym import ReducedConfig, ReducedSegment, SegmentConfig, SimulationError
-from jamgym.kernels.reduced import return_map
+from jamgym.kernels.reduced import confinement, confinement_energy, return_map
 
 CORE = SegmentConfig(sleeve=False)  # the default core: L = 0.15 m, r = 5 mm, E = 1 MPa
 NO_G = (0.0, 0.0)
@@ -73,6 +73,62 @@ def test_static_tip_deflection_matches_euler_bernoulli():
     x = seg.core_positions()
     arm = (x[-1] - x[:-1]) @ seg.frame[0]
     np.testing.assert_allclose(cfg.core_EI * seg.curvature(), F * arm, rtol=1e-5)
+
+
+@pytest.mark.parametrize("kn", [0.0, 1e-6, 0.3, 2.0, 40.0, 1e4])
+@pytest.mark.parametrize("mc", [3e-3, math.inf])
+def test_confinement_law_and_its_energy(kn, mc):
+    """The confinement moment is ``mc tanh(eib kn / mc)`` (``mc`` infinite: ``eib kn``),
+    its secant and tangent are ``M / kn`` and ``dM/dkn``, and the energy's derivative is
+    the moment (central differences; the energy's series and log forms meet at x = 0.01)."""
+    eib = 0.01
+    m, sec, tan = confinement(kn, eib, mc)
+    want = eib * kn if mc == math.inf else mc * math.tanh(eib * kn / mc)
+    assert m == pytest.approx(want, rel=1e-14, abs=1e-300)
+    assert sec == pytest.approx(m / kn if kn > 0 else eib, rel=1e-7)
+    h = 1e-6 * max(kn, 1e-3)
+    num = (confinement(kn + h, eib, mc)[0] - confinement(max(kn - h, 0.0), eib, mc)[0]) \
+        / (kn + h - max(kn - h, 0.0))
+    assert tan == pytest.approx(num, rel=1e-6, abs=1e-12)
+    if kn > 0:
+        de = (confinement_energy(kn + h, eib, mc) - confinement_energy(kn - h, eib, mc)) / (2 * h)
+        assert de == pytest.approx(m, rel=1e-6)
+    assert confinement(kn, 0.0, mc) == (0.0, 0.0, 0.0)
+    if mc < math.inf:
+        assert m <= mc
+        x = 0.01 * mc / eib  # where the energy switches from its series to log cosh
+        lo = confinement_energy(x * (1 - 1e-12), eib, mc)
+        hi = confinement_energy(x * (1 + 1e-12), eib, mc)
+        assert hi == pytest.approx(lo, rel=1e-9)
+
+
+@pytest.mark.parametrize("mc", [2e-3, math.inf])
+def test_confinement_balances_the_tip_load_at_equilibrium(mc):
+    """Core plus confinement (``EI_B`` 20 times the core's), no sleeve, no gravity: a tip
+    force across the axis ramped quasi-statically to 1.5 ``M_c / L`` bends the chain far
+    into saturation at the base (past 0.95 ``M_c``; the core carries the rest). At
+    equilibrium every hinge's moment by
+    the law, ``(EI_c + M_c tanh(EI_B kappa / M_c) / kappa) kappa``, times ``1 +
+    tan^2(phi/2)`` (the discrete curvature ``2 tan(phi/2) / lbar``'s derivative), equals
+    the moment of the tip force about the hinge, ``(x_tip - x_i) x F`` (exact statics, any
+    deflection), to 1e-6; ``M_c`` infinite: the linear ``EI_c + EI_B``."""
+    eib = 20 * CORE.EI
+    cfg = bare(dt=1.0, confinement_EI=eib, confinement_moment=mc)
+    seg = ReducedSegment(cfg)
+    F = 1.5 * (2e-3 if mc == math.inf else mc) / cfg.length
+    quasi_static(seg, F, steps=40)
+    seg.step(20)
+    x = seg.core_positions()
+    kap = seg.curvature()
+    t = kap * seg._lbar / 2.0  # tan(phi/2): kappa = 2 tan(phi/2) / lbar
+    law = np.array([(cfg.core_EI + confinement(abs(k), eib, mc)[1]) * k for k in kap])
+    fvec = F * seg.normal
+    r = x[-1] - x[:-1]
+    lever = r[:, 0] * fvec[1] - r[:, 1] * fvec[0]
+    np.testing.assert_allclose(law * (1.0 + t * t), lever, rtol=1e-6, atol=1e-9 * abs(lever).max())
+    if mc < math.inf:  # the confinement saturated at the base, not near the tip
+        assert confinement(abs(kap[0]), eib, mc)[0] > 0.95 * mc
+        assert confinement(abs(kap[-1]), eib, mc)[0] < 0.1 * mc
 
 
 @pytest.mark.parametrize("added", [0.0, 1.0])

@@ -64,14 +64,17 @@ def drive(seg) -> list[np.ndarray]:
     return out
 
 
-@pytest.mark.parametrize("integrator", ["euler", "midpoint"])
-def test_a_bend_in_a_plane_is_the_planar_model(integrator):
+@pytest.mark.parametrize("integrator, confined", [("euler", False), ("midpoint", False),
+                                                  ("euler", True)])
+def test_a_bend_in_a_plane_is_the_planar_model(integrator, confined):
     """The 3D kernel (curvature vectors, radial return, a Jacobian from the material
     tangent and differences) and the planar kernel (angles, analytic Hessian) are separate
     code; a bend in a plane must give the same trajectory to Newton's tolerance
     (measured: 1e-16 m) through tendon pull, jamming (yield), release, payload, tip load
-    and partial venting, with nothing out of the plane."""
-    c2, c3 = planar_pair(integrator=integrator)
+    and partial venting, with nothing out of the plane; with the confinement too (its
+    secant and tangent along the curvature vector, against the planar scalar law)."""
+    extra = {"confinement_EI": 2e-3, "confinement_moment": 4e-3} if confined else {}
+    c2, c3 = planar_pair(integrator=integrator, **extra)
     s2, s3 = ReducedSegment(c2), ReducedSegment(c3)
     assert isinstance(s3, ReducedSegment3D) and s3.dim == 3 and s2.dim == 2
     for a, b in zip(drive(s2), drive(s3), strict=True):
@@ -209,15 +212,19 @@ def _newton_system(seg: ReducedSegment3D, dX: np.ndarray):
     return R, D
 
 
-@pytest.mark.parametrize("integrator", ["euler", "midpoint"])
-def test_newton_jacobian_matches_differences_of_the_residual(integrator):
+@pytest.mark.parametrize("integrator, confined", [("euler", False), ("midpoint", False),
+                                                  ("euler", True)])
+def test_newton_jacobian_matches_differences_of_the_residual(integrator, confined):
     """At a jammed, plastically flowing, out-of-plane state with a dashpot, a tendon and a
     tip load, the assembled Jacobian equals central differences of the residual (1e-7 of
     its largest entry, implicit Euler; the band holds every non-zero entry). The axial
     springs are kept in tension here: under compression the kernels (planar and 3D) drop
     the springs' negative geometric stiffness from the Jacobian on purpose (a modified
-    Newton; the solution is the same)."""
-    cfg = sleeve3(integrator=integrator, bending_retardation=2e-3, dt=2e-3, damping_rate=30.0)
+    Newton; the solution is the same). With the confinement saturated at some hinges
+    (``EI_B kappa / M_c`` past 1) and not at others."""
+    extra = {"confinement_EI": 0.01, "confinement_moment": 0.05} if confined else {}
+    cfg = sleeve3(integrator=integrator, bending_retardation=2e-3, dt=2e-3, damping_rate=30.0,
+                  **extra)
     seg = ReducedSegment(cfg)
     seg.set_tendon_tensions([1.0, 0.6, 0.0, 0.0])
     seg.run(0.3)
@@ -236,6 +243,9 @@ def test_newton_jacobian_matches_differences_of_the_residual(integrator):
     xi = cfg.sleeve_EI(1.0) * (kap - seg._kp) - cfg.hardening_modulus(1.0) * seg._q
     beyond = np.linalg.norm(xi, axis=1) / cfg.yield_moment(1.0)
     assert (beyond > 1.0).any() and (beyond < 1.0).any()  # plastic and elastic hinges
+    if confined:
+        sat = cfg.confinement_EI * np.linalg.norm(kap, axis=1) / cfg.confinement_moment
+        assert (sat > 1.0).any() and (sat < 0.5).any(), sat
     seg._par[k3.P_GEOM] = 1.0  # the exact Jacobian (the default leaves out its geometric part)
     R0, D = _newton_system(seg, dX)
     seg._par[k3.P_GEOM] = 0.0
@@ -275,12 +285,16 @@ def test_the_approximate_jacobian_changes_only_the_convergence():
     np.testing.assert_allclose(out[0], out[1], rtol=0, atol=1e-9)
 
 
-def test_energy_is_conserved_without_damping():
+@pytest.mark.parametrize("confined", [False, True])
+def test_energy_is_conserved_without_damping(confined):
     """Implicit midpoint, no damping, jammed below yield, gravity on: an oblique tip force
     on the segment at rest and a sideways kick make it swing out of any plane for 40 first
-    periods; the total energy stays within 1e-5 of the swing's largest kinetic energy."""
+    periods; the total energy stays within 1e-5 of the swing's largest kinetic energy.
+    With the confinement (its energy ``(M_c^2 / EI_B) log cosh(EI_B kappa / M_c)``) pushed
+    past saturation at the base by the load, the same."""
+    extra = {"confinement_EI": 0.01, "confinement_moment": 2e-4} if confined else {}
     cfg = sleeve3(dt=1e-3, integrator="midpoint", damping_rate=0.0, bending_retardation=0.0,
-                  axial_retardation=0.0, shortening_jammed=0.0)
+                  axial_retardation=0.0, shortening_jammed=0.0, **extra)
     seg = ReducedSegment(cfg)
     seg.set_vacuum(1.0)
     f = seg.frame
@@ -297,6 +311,9 @@ def test_energy_is_conserved_without_damping():
         scale = max(scale, e["kinetic"])
         drift = max(drift, abs(e["total"] - e0))
     assert np.abs(seg.plastic_curvature()).max() == 0.0
+    if confined:
+        kn = np.linalg.norm(seg.curvature(), axis=1)
+        assert (cfg.confinement_EI * kn / cfg.confinement_moment).max() > 1.0
     lat = seg.tip_lateral()
     assert scale > 1e-6 and abs(lat[1]) > 1e-5  # it moved out of the n1 plane
     assert drift < 1e-5 * scale, (drift, scale)
