@@ -825,7 +825,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="PPO run directory or model .zip (for --agent ppo)")
     p.add_argument("--physics", choices=["dem", "reduced"], default=None,
                    help="the segment model: dem (the DEM) or reduced (the fast reduced-order "
-                        "segment, planar envs only; fitted to the DEM default); default: "
+                        "segment, planar and 3D; fitted to the DEM default); default: "
                         "the --model run's, else dem")
     p.add_argument("--episodes", type=int, default=10, help="episodes per agent")
     p.add_argument("--seed", type=int, default=0, help="reset seed of episode 0 (i: seed+i)")

@@ -1536,7 +1536,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "JamSegment-v0: pid)")
     q.add_argument("--physics", choices=list(PHYSICS), default=None,
                    help="the segment model: dem (the DEM, default) or reduced (the fast "
-                        "reduced-order segment, planar envs only; fitted to the DEM); recorded "
+                        "reduced-order segment, planar and 3D; fitted to the DEM); recorded "
                         "in the run (with --resume: the run's)")
     q.add_argument("--init-from", metavar="RUN_DIR", default=None,
                    help="start from this run's (or shipped model's) policy and statistics: "
