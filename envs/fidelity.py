@@ -167,8 +167,6 @@ def summarize(rows: Sequence[dict[str, float]]) -> dict[str, Any]:
     out: dict[str, Any] = {"episodes": len(rows),
                            "unstable": int(sum(r["unstable"] for r in rows))}
     for k in ("distance", "distance_max", "tip_distance", "return_rel", "jitter_ratio"):
-        if not all(k in r for r in rows):  # rows of an older file
-            continue
         v = np.array([r[k] for r in rows])
         out[k] = {"median": float(np.median(v)), "q25": float(np.quantile(v, 0.25)),
                   "q75": float(np.quantile(v, 0.75)), "min": float(v.min()),

@@ -121,7 +121,7 @@ def test_agreement_meets_the_issue_targets(test_rows):
     assert s["distance"]["median"] <= 0.01 and s["return_rel"]["median"] <= 0.10
 
 
-def test_static_shapes_against_the_dems():
+def test_static_shapes_against_the_dems(reference):
     """The vented static shapes against the DEM's: the env's first two targets (pulls of
     1.6 and 2.4 N) within 0.05 L RMS over the free nodes (measured 0.010, 0.015), and the
     fold under the first tendon alone at 0.9 and 1.0 of its 4 N within 0.08 L (0.055,
@@ -130,7 +130,7 @@ def test_static_shapes_against_the_dems():
     (both below 0.25 here, a regression guard). The recorded RMS are what it gives here."""
     doc = json.loads(fidelity.ENV_PARAMS_FILE_3D.read_text())
     env = gym.make(ENV, model="reduced").unwrapped
-    meta, _ = load_reference(env_id=ENV)
+    meta, _ = reference
     got = {}
     for j in range(len(env.target_actuations)):
         dem = fidelity.target_shape(env, j)
