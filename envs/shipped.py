@@ -198,12 +198,19 @@ def load_target(key: Any, n_core: int, dim: int, data_dir: Path | None = None
 
 
 def _git_commit() -> str:
+    """The checkout's short HEAD, with ``-dirty`` when its code (jamgym, envs, agents; not
+    the shipped data) differs from it: a record written by uncommitted code says so."""
+    root = Path(__file__).resolve().parent.parent
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=Path(__file__).parent, timeout=10,
-                              check=True).stdout.strip()
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, cwd=root, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                "jamgym", "envs", "agents", ":!jamgym/data", ":!envs/data"],
+                               capture_output=True, text=True, cwd=root, timeout=10,
+                               check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+    return sha + ("-dirty" if dirty else "")
 
 
 def compute(env_id: str) -> tuple[Any, dict, dict[Any, np.ndarray]]:
