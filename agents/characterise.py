@@ -1,11 +1,13 @@
 """``jamgym characterise``: the bench test a laboratory would run, on the DEM segment.
 
 ``--test cantilever``: displacement-controlled bending (:func:`jamgym.bench.cantilever_test`);
+``--test three-point``: the same on two supports with a midspan indenter
+(:func:`jamgym.bench.three_point_test`, ``--span``);
 ``--test vibration``: free vibration after releasing a load
 (:func:`jamgym.vibration.free_vibration`). Each runs at every vacuum level and packing
 seed through the sweep machinery (cached, resumable, local or Ray workers) and writes
-``results.csv`` (tidy: one row per vacuum and seed) and ``sweep.json``; the cantilever
-adds ``loops.png`` (the force-deflection loops, coloured by vacuum) and ``stiffness.png``
+``results.csv`` (tidy: one row per vacuum and seed) and ``sweep.json``; the bending tests
+add ``loops.png`` (the force-deflection loops, coloured by vacuum) and ``stiffness.png``
 (initial and secant stiffness against vacuum, with the jammed/vented ratios that published
 jamming devices report marked), the vibration ``ringdown.png`` (the tip's free decay,
 one panel per vacuum level) and ``damping.png`` (damping ratio against the bending strain's
@@ -15,6 +17,7 @@ Example::
 
     jamgym characterise --dim 2 --orientation horizontal --vacuum 0:1:3 --seeds 2 \\
         --out out/characterise
+    jamgym characterise --test three-point --vacuum 0,1 --out out/three_point
     jamgym characterise --test vibration --orientation hanging --vacuum 0,1 --seeds 5 \\
         --load 0.05 --record-time 1 --out out/vibration
 """
@@ -44,7 +47,7 @@ PUBLISHED_RATIOS = (
 #: Found. Div. 98, 1972): (strain, lowest, highest)
 SOIL_DAMPING = ((1e-6, 0.005, 0.01), (1e-5, 0.007, 0.02), (1e-4, 0.02, 0.05),
                 (1e-3, 0.07, 0.15))
-TESTS = ("cantilever", "vibration")
+TESTS = ("cantilever", "three-point", "vibration")
 
 
 def _amplitudes(text: str) -> tuple[float, ...]:
@@ -65,8 +68,7 @@ def _prepare(args: argparse.Namespace) -> dict:
     from jamgym.sweep import grid, make_tasks, parse_param
 
     if args.test not in TESTS:
-        raise UsageError(f"--test {args.test!r} must be one of {', '.join(TESTS)} "
-                         "(three-point bending is not built yet)")
+        raise UsageError(f"--test {args.test!r} must be one of {', '.join(TESTS)}")
     check_int("--seeds", args.seeds, 1, None)
     check_int("--first-seed", args.first_seed, 0, None)
     rate = check_real("--rate", args.rate, 0.0, 50.0, lo_open=True) * 1e-3  # mm/s
@@ -94,19 +96,29 @@ def _prepare(args: argparse.Namespace) -> dict:
         return {"points": points, "seeds": seeds, "base": base, "kw": kw,
                 "measure": "vibration"}
     amps = _amplitudes(args.amplitudes)
-    half = 0.5 * base.length
-    if max(amps) > half:
-        raise UsageError(f"--amplitudes: {max(amps) * 1e3:g} mm is beyond the valid "
-                         f"range (0, {half * 1e3:g}] mm (half the segment's length)")
-    damping = check_real("--damping", args.damping, 0.0, 1000.0)
     kw = {"orientation": args.orientation, "amplitudes": list(amps), "rate": rate}
+    if args.test == "three-point":
+        from jamgym.bench import support_span
+
+        if args.span is None:
+            span = support_span(base)
+        else:
+            check_real("--span", args.span, 2e3 * base.dx, 1e3 * base.length)
+            span = kw["span"] = support_span(base, args.span * 1e-3)
+        limit, what = 0.25 * span, f"a quarter of the {span * 1e3:.4g} mm span"
+    else:
+        limit, what = 0.5 * base.length, "half the segment's length"
+    if max(amps) > limit:
+        raise UsageError(f"--amplitudes: {max(amps) * 1e3:g} mm is beyond the valid "
+                         f"range (0, {limit * 1e3:g}] mm ({what})")
+    damping = check_real("--damping", args.damping, 0.0, 1000.0)
     if damping:
         kw["load_damping_rate"] = damping
-    make_tasks(points, seeds, measure="cantilever", measure_kw=kw, base=base)
+    make_tasks(points, seeds, measure=args.test, measure_kw=kw, base=base)
     prepare_out(args.out, ["results.csv", "results.parquet", "sweep.json", "loops.png",
                            "stiffness.png"], overwrite=True)
     return {"points": points, "seeds": seeds, "base": base, "kw": kw,
-            "measure": "cantilever"}
+            "measure": args.test}
 
 
 def _loops(out: Path, rows: list[dict]) -> list[tuple[dict, dict]]:
@@ -139,8 +151,10 @@ def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str,
     return path
 
 
-def plot_loops(loops: list[tuple[dict, dict]], path: Path, title: str) -> Path:
-    """Force against deflection of every loop, coloured by vacuum (PNG)."""
+def plot_loops(loops: list[tuple[dict, dict]], path: Path, title: str,
+               where: str = "tip") -> Path:
+    """Force against deflection of every loop, coloured by vacuum (PNG); ``where`` names
+    the loaded point (``"tip"``, ``"midspan"``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -158,12 +172,12 @@ def plot_loops(loops: list[tuple[dict, dict]], path: Path, title: str) -> Path:
                 color=cmap(v), lw=0.8, label=label)
     ax.axhline(0.0, color="0.6", lw=0.5)
     ax.axvline(0.0, color="0.6", lw=0.5)
-    return _finish(fig, ax, path, "tip deflection (mm)", "indenter force on the tip (N)",
-                   title)
+    return _finish(fig, ax, path, f"{where} deflection (mm)",
+                   f"indenter force on the {where} (N)", title)
 
 
 def plot_stiffness(rows: list[dict], amplitudes: tuple[float, ...], path: Path,
-                   title: str) -> Path:
+                   title: str, where: str = "tip") -> Path:
     """Initial and secant stiffness against vacuum (log scale), with the published
     jammed/vented ratios drawn over the vented mean of each measure (PNG)."""
     import matplotlib
@@ -191,7 +205,7 @@ def plot_stiffness(rows: list[dict], amplitudes: tuple[float, ...], path: Path,
                         fontsize=6, va="bottom",
                         color="0.3", transform=ax.get_yaxis_transform())
     ax.set_yscale("log")
-    return _finish(fig, ax, path, "vacuum level v", "tip stiffness (N/m)", title)
+    return _finish(fig, ax, path, "vacuum level v", f"{where} stiffness (N/m)", title)
 
 
 def plot_ringdown(records: list[tuple[dict, dict]], path: Path, title: str) -> Path:
@@ -292,13 +306,17 @@ def characterise_main(args: argparse.Namespace) -> int:
 
 
 def _cantilever_plots(args, plan, res, out: Path) -> list[str]:
-    """The cantilever's plots; returns the columns to print."""
+    """The bending test's plots; returns the columns to print."""
     amps = tuple(plan["kw"]["amplitudes"])
-    title = f"{args.dim}D default, cantilever, {args.orientation}"
+    title = f"{args.dim}D default, {args.test}, {args.orientation}"
+    where = "midspan" if args.test == "three-point" else "tip"
+    if args.test == "three-point":
+        span = plan["kw"].get("span", plan["base"].length)
+        title += f", span {span * 1e3:.4g} mm"
     loops = _loops(out, res.rows)
     if loops:
-        plot_loops(loops, out / "loops.png", title)
-        plot_stiffness(res.rows, amps, out / "stiffness.png", title)
+        plot_loops(loops, out / "loops.png", title, where)
+        plot_stiffness(res.rows, amps, out / "stiffness.png", title, where)
     return ["vacuum", "seed", "initial_stiffness"] + [
         f"secant_stiffness_{a * 1e3:g}mm" for a in amps] + ["yield_deflection"]
 
@@ -311,12 +329,16 @@ def add_parser(sub) -> None:
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="planar or 3D default")
     p.add_argument("--test", default="cantilever",
-                   help="cantilever (displacement-controlled bending) or vibration (free "
-                   "vibration after a release); three-point bending is not built yet")
+                   help="cantilever (displacement-controlled bending of the clamped "
+                   "segment), three-point (on two supports, a midspan indenter) or "
+                   "vibration (free vibration after a release)")
     p.add_argument("--orientation", choices=("horizontal", "hanging"), default="horizontal")
     p.add_argument("--vacuum", default="0,1", help="vacuum levels: lo:hi:n or a,b,c")
     p.add_argument("--amplitudes", default="5,10,20", help="cycle amplitudes, mm")
     p.add_argument("--rate", type=float, default=5.0, help="mean indenter speed, mm/s")
+    p.add_argument("--span", type=float, default=None,
+                   help="three-point: distance between the supports, mm (default: the "
+                   "segment's length; rounded to an even number of core spacings)")
     p.add_argument("--damping", type=float, default=0.0,
                    help="background damping during the loading, 1/s (default 0: its drag "
                    "shows as hysteresis; the jammed sleeve rings without it)")

@@ -329,4 +329,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run as the imported module: ``python -m`` executes this file as ``__main__``, a
+    # second copy whose ``disabled()`` the envs (which consult ``envs.shipped``) never
+    # see, so the states would be loaded, not recomputed
+    from envs import shipped as _shipped
+
+    sys.exit(_shipped.main())

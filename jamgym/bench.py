@@ -2,7 +2,9 @@
 
 A tensile tester drives an indenter at a constant crosshead speed and records force
 against deflection, loading and unloading (Loeve, Breedveld and Dankelman: the force at
-5 and 10 mm of deflection). :func:`cantilever_test` does this to a :class:`Segment`:
+5 and 10 mm of deflection). :func:`cantilever_test` does this to a :class:`Segment`
+clamped at its base, :func:`three_point_test` to one laid on two supports with the
+indenter at midspan (its supports: that function's docstring):
 
 Protocol
     *Preparation*: :func:`jamgym.measure.prepare` (background damping, vacuum ramp,
@@ -44,6 +46,12 @@ Protocol
     the force crosses zero on unloading from ``+a``) and the energy dissipated per cycle
     (the loop's area, ``oint F dd``, J).
 
+The three-point test reads its loop the same way, with the midspan node's deflection from
+the supports' chord in place of the tip's. Measured on the bare core (gravity off,
+supports at the end nodes, 2 mm/s): the initial and 5 mm secant stiffnesses are within
+0.6 % of ``48 E I / S^3`` (planar and 3D), and the supports' reactions balance the
+indenter's force within 0.3 %.
+
 Quasi-static: the rate must be slow against the structure's response;
 :func:`rate_dependence` runs the same test at half the rate. Measured on the bare core
 (gravity off, horizontal): the initial and 5 mm secant stiffnesses are within 0.5 % of
@@ -60,10 +68,12 @@ import numpy as np
 from ._checks import check_choice, check_int, check_real
 from .segment import Segment, SegmentConfig
 
-__all__ = ["BendingLoop", "cantilever_test", "oriented", "rate_dependence", "ORIENTATIONS",
-           "DEFAULT_AMPLITUDES", "DEFAULT_RATE"]
+__all__ = ["BendingLoop", "cantilever_test", "three_point_test", "oriented",
+           "rate_dependence", "support_span", "ORIENTATIONS", "DEFAULT_AMPLITUDES",
+           "DEFAULT_RATE", "TESTS"]
 
 ORIENTATIONS = ("hanging", "horizontal")
+TESTS = ("cantilever", "three-point")
 PROFILES = ("smooth", "linear")
 DEFAULT_AMPLITUDES = (5e-3, 10e-3, 20e-3)  # m
 DEFAULT_RATE = 5e-3  # m/s
@@ -86,7 +96,7 @@ class BendingLoop:
     """A displacement-controlled bending test (see the module docstring).
 
     Attributes:
-        test: ``"cantilever"``.
+        test: ``"cantilever"`` or ``"three-point"``.
         orientation: ``"hanging"`` or ``"horizontal"``.
         vacuum, seed: the segment's vacuum level (0..1) and packing seed.
         rate: indenter speed, m/s.
@@ -100,6 +110,10 @@ class BendingLoop:
         prepare_time: simulated time of the preparation, s.
         initial_window: the probe cycle's amplitude, m (the initial stiffness's, and the
             width of the sliding window of :meth:`tangent`).
+        span: the distance between the supports, m (three-point; ``nan`` for a
+            cantilever).
+        reaction: the supports' force on the segment along the normal at each sample, N
+            (three-point; ``None`` for a cantilever).
     """
 
     test: str
@@ -116,6 +130,8 @@ class BendingLoop:
     cycle: np.ndarray = field(repr=False)
     prepare_time: float = 0.0
     initial_window: float = 2e-5
+    span: float = math.nan
+    reaction: np.ndarray | None = field(default=None, repr=False)
 
     def _virgin(self) -> tuple[np.ndarray, np.ndarray]:
         """Deflection and force on the first loading (0 -> +a_0, up to the first peak)."""
@@ -235,6 +251,8 @@ class BendingLoop:
                "seed": self.seed, "rate": self.rate,
                "initial_stiffness": self.initial_stiffness,
                "yield_deflection": self.yield_deflection, "yield_force": self.yield_force}
+        if self.test == "three-point":
+            row["span"] = self.span
         for a in self.amplitudes:
             mm = f"{a * 1e3:g}mm"
             row[f"secant_stiffness_{mm}"] = self.secant_stiffness(a)
@@ -332,85 +350,289 @@ def cantilever_test(config: SegmentConfig, vacuum: float, seed: int = 0, *,
                  initial_window, progress, profile)
 
 
+def support_span(config: SegmentConfig, span: float | None = None) -> float:
+    """The span a three-point test of ``config`` uses for a requested ``span`` (m, in
+    ``[2 dx, L]``; ``None``: L): rounded to an even number of core spacings ``dx``, m."""
+    dx = config.dx
+    span = config.length if span is None else check_real("span", span, 2.0 * dx,
+                                                          config.length)
+    half = max(1, min(int(round(0.5 * span / dx)), (config.n_core - 1) // 2))
+    return 2.0 * half * dx
+
+
+def three_point_test(config: SegmentConfig, vacuum: float, seed: int = 0, *,
+                     orientation: str = "horizontal", span: float | None = None,
+                     amplitudes: tuple[float, ...] = DEFAULT_AMPLITUDES,
+                     rate: float = DEFAULT_RATE, profile: str = "smooth",
+                     indenter_stiffness: float | None = None,
+                     support_stiffness: float | None = None,
+                     indenter_damping_ratio: float = 0.5, substeps: int = 10,
+                     sample_dt: float = 1e-3, damping_rate: float | None = None,
+                     load_damping_rate: float | None = 0.0, ramp_time: float = 0.05,
+                     ramp_steps: int = 25, initial_window: float = 2e-5,
+                     settle_kw: dict | None = None, progress=None) -> BendingLoop:
+    """Displacement-controlled three-point bending of ``config`` at ``vacuum`` (0..1).
+
+    The segment is built, its base released (:meth:`Segment.release_base`: both ends
+    free, the base cap a rigid plate like the tip cap) and laid on two supports at the
+    core nodes ``span / 2`` either side of the midspan node: a pin (normal and axial, in
+    3D also lateral) and a roller (normal, 3D lateral). Each support is a kinematic
+    particle bonded to its node that holds it along one direction and follows it in the
+    others, so it neither resists the node's rotation nor (the roller) its sliding along
+    the axis; in 3D a bond on the base cap's rim holds the segment's roll about its own
+    axis. Vented, it settles on the supports; the vacuum is then ramped and it settles
+    again (a specimen evacuated on the test rig). The indenter drives the midspan node as
+    in :func:`cantilever_test` (same schedule, probe cycle and reading of the loop); the
+    deflection is the midspan node's along the normal from the chord of the two support
+    nodes, so the supports' compliance does not enter it. Elastic beam theory: ``F / d
+    = 48 E I / S^3``. The supports and the indenter act on core nodes (a load path
+    through the core, as the cantilever's indenter on its tip node), and hold as well as
+    push.
+
+    Args:
+        orientation: ``"horizontal"`` (default; gravity across the axis, the specimen's
+            weight on the supports) or ``"hanging"`` (the config's axis; the pin at the
+            base carries the weight).
+        span: distance between the supports, m, in ``[2 dx, L]`` (default: L, the
+            supports at the end nodes); rounded to an even number of core spacings
+            ``dx`` (the actual span is :attr:`BendingLoop.span`). ``n_core`` must be odd
+            (a midspan node).
+        amplitudes: midspan deflections of the cycles, m (each at most ``span / 4``).
+        indenter_stiffness, support_stiffness: bond stiffnesses, N/m (default: the
+            largest the update interval resolves on the node, at most 1e6 N/m).
+        The other arguments are :func:`cantilever_test`'s.
+    """
+    from .measure import _damped, ramp_vacuum, settle
+
+    vacuum = check_real("vacuum", vacuum, 0.0, 1.0)
+    orientation = check_choice("orientation", orientation, ORIENTATIONS)
+    n = config.n_core
+    if n % 2 == 0:
+        raise ValueError(f"three_point_test needs a midspan core node: "
+                         f"SegmentConfig.n_core={n} must be odd")
+    span = support_span(config, span)
+    half = int(round(0.5 * span / config.dx))
+    amps = tuple(float(check_real("amplitudes", a, 0.0, 0.25 * span, lo_open=True))
+                 for a in np.atleast_1d(np.asarray(amplitudes, dtype=float)))
+    if not amps:
+        raise ValueError("amplitudes must hold at least one deflection, m")
+    rate = check_real("rate", rate, 0.0, 0.05, lo_open=True)
+    profile = check_choice("profile", profile, PROFILES)
+    substeps = check_int("substeps", substeps, 1, 1000)
+    zeta = check_real("indenter_damping_ratio", indenter_damping_ratio, 0.0, 2.0)
+    initial_window = check_real("initial_window", initial_window, 0.0, amps[0],
+                                lo_open=True)
+    seg = Segment(_damped(oriented(config, orientation), damping_rate), seed=seed)
+    seg.release_base()
+    core = seg.parts.core
+    mid = (n - 1) // 2
+    rig = _Rig(seg, int(core[mid - half]), int(core[mid]), int(core[mid + half]),
+               support_stiffness, zeta, substeps)
+    if vacuum > 0:
+        settle(rig, None, **(settle_kw or {}))
+    ramp_vacuum(rig, vacuum, ramp_time, ramp_steps)
+    settle(rig, None, **(settle_kw or {}))
+    k, c = _probe_bond(seg, rig.mid, indenter_stiffness, zeta, 1e6, "indenter_stiffness")
+    if load_damping_rate is not None:
+        seg.world.damping_rate = check_real("load_damping_rate", load_damping_rate, 0.0, None)
+    x = seg.world.positions
+    origin = 0.5 * (x[rig.lo] + x[rig.hi])
+    return _drive(seg, rig.mid, k, c, origin, rig.tip_deflection(), rig.midspan,
+                  rig.anchors, test="three-point", vacuum=vacuum, seed=seed,
+                  orientation=orientation, amps=amps, rate=rate, substeps=substeps,
+                  sample_dt=sample_dt, initial_window=initial_window, progress=progress,
+                  profile=profile, span=span)
+
+
+class _Rig:
+    """A released segment on two supports (:func:`three_point_test`): it steps like the
+    segment (so :func:`jamgym.measure.settle` and :func:`~jamgym.measure.ramp_vacuum`
+    run on it), moving the supports' kinematic particles with their nodes every
+    ``substeps`` steps, and its ``tip_deflection`` is the midspan's."""
+
+    def __init__(self, seg: Segment, lo: int, mid: int, hi: int, stiffness, zeta: float,
+                 substeps: int) -> None:
+        self._seg = seg
+        self.lo, self.mid, self.hi = lo, mid, hi
+        self._substeps = substeps
+        w = seg.world
+        nrm = seg.normal
+        axis = np.asarray(seg.config.axis, dtype=float)
+        arm = seg.config.outer_radius + 0.02
+        x = w.positions
+        # (node, direction held, lever arm, is a normal support); the axial one sits
+        # beyond the base end, outside the segment
+        beyond = arm + float((x[lo] - x[int(seg.parts.core[0])]) @ axis)
+        holds = [(lo, nrm, arm, True), (lo, axis, beyond, False), (hi, nrm, arm, True)]
+        if seg.dim == 3:
+            side = np.cross(axis, nrm)
+            holds += [(lo, side, arm, False), (hi, side, arm, False)]
+            cap = seg.parts.base_cap
+            if len(cap):  # roll: the base cap's particle farthest along the normal
+                rim = int(cap[int(np.argmax((x[cap] - x[lo]) @ nrm))])
+                holds.append((rim, side, arm, False))
+        self.anchors = []
+        for node, e, lever, normal in holds:
+            k, c = _probe_bond(seg, node, stiffness, zeta, 1e6, "support_stiffness")
+            xa = x[node] - lever * e
+            a = int(w.add_particles(xa, 1e-4, density=1000.0, fixed=True)[0])
+            w.add_bonds([[node, a]], k, damping=c, rest_length=lever)
+            self.anchors.append((a, node, e, float(xa @ e), k, c, lever, normal))
+
+    def __getattr__(self, name):
+        return getattr(self._seg, name)
+
+    def midspan(self, x: np.ndarray) -> float:
+        """The midspan node's coordinate along the normal from the supports' chord, m."""
+        return float((x[self.mid] - 0.5 * (x[self.lo] + x[self.hi])) @ self._seg.normal)
+
+    def tip_deflection(self) -> float:
+        return self.midspan(self._seg.world.positions)
+
+    def _track(self) -> None:
+        w = self._seg.world
+        x = w.positions
+        h = self._substeps * self._seg.dt
+        for a, n, e, c0, *_ in self.anchors:
+            w.set_velocities([a], ((x[n] + (c0 - float(x[n] @ e)) * e - x[a]) / h)[None, :])
+
+    def step(self, n: int = 1) -> None:
+        while n > 0:
+            self._track()
+            q = min(n, self._substeps)
+            self._seg.step(q)
+            n -= q
+
+    def run(self, duration: float) -> None:
+        self.step(int(round(check_real("duration", duration, 0.0, None) / self._seg.dt)))
+
+
 def _load(seg: Segment, vacuum, seed, orientation, amps, rate, indenter_stiffness,
           zeta, substeps, sample_dt, load_damping_rate, initial_window,
           progress, profile) -> BendingLoop:
-    w = seg.world
     tip = int(seg.parts.core[-1])
-    m_tip = float(w.masses[tip])
-    k_max = (0.1 / seg.dt) ** 2 * m_tip
-    if indenter_stiffness is None:
-        k = min(k_max, 1e5)
-    else:
-        k = check_real("indenter_stiffness", indenter_stiffness, 0.0, k_max, lo_open=True)
-    c = 2.0 * zeta * math.sqrt(k * m_tip)
+    k, c = _probe_bond(seg, tip, indenter_stiffness, zeta, 1e5, "indenter_stiffness")
     if load_damping_rate is not None:
-        w.damping_rate = check_real("load_damping_rate", load_damping_rate, 0.0, None)
+        seg.world.damping_rate = check_real("load_damping_rate", load_damping_rate, 0.0, None)
+    nrm = seg.normal
+    base = seg.world.positions[int(seg.parts.core[0])]
+
+    def deflection(x: np.ndarray) -> float:
+        return float((x[tip] - base) @ nrm)
+
+    return _drive(seg, tip, k, c, base, seg.tip_deflection(), deflection, [],
+                  test="cantilever", vacuum=vacuum, seed=seed, orientation=orientation,
+                  amps=amps, rate=rate, substeps=substeps, sample_dt=sample_dt,
+                  initial_window=initial_window, progress=progress, profile=profile)
+
+
+def _probe_bond(seg: Segment, node: int, stiffness: float | None, zeta: float, cap: float,
+                name: str) -> tuple[float, float]:
+    """Stiffness (N/m) and damping (N s/m) of a kinematic probe's bond to ``node``: the
+    largest stiffness the update interval resolves on the node (``sqrt(k / m) dt <= 0.1``),
+    at most ``cap``, unless ``stiffness`` is given (checked against that bound)."""
+    m = float(seg.world.masses[node])
+    k_max = (0.1 / seg.dt) ** 2 * m
+    if stiffness is None:
+        k = min(k_max, cap)
+    else:
+        k = check_real(name, stiffness, 0.0, k_max, lo_open=True)
+    return k, 2.0 * zeta * math.sqrt(k * m)
+
+
+def _bond_force(x: np.ndarray, v: np.ndarray, a: int, node: int, k: float, c: float,
+                arm: float, nrm: np.ndarray) -> float:
+    """The force of the bond from the kinematic particle ``a`` on ``node`` along ``nrm``, N."""
+    r = x[a] - x[node]
+    length = math.sqrt(float(r @ r))
+    e = r / length
+    f_bond = k * (length - arm) + c * float((v[a] - v[node]) @ e)
+    return f_bond * float(e @ nrm)
+
+
+def _drive(seg: Segment, node: int, k: float, c: float, origin: np.ndarray, d0: float,
+           deflection, anchors: list, *, test: str, vacuum, seed, orientation, amps,
+           rate, substeps, sample_dt, initial_window, progress, profile,
+           span: float = math.nan) -> BendingLoop:
+    """Run the indenter schedule on ``node`` and record the loop.
+
+    The indenter is a kinematic particle a lever arm (the outer radius + 2 cm) from
+    ``node`` along the normal, bonded to it (``k``, ``c``). ``origin`` is the fixed point
+    the indenter's path is measured from, ``deflection(x)`` the node's displacement
+    coordinate along the normal (``d0`` at the start). ``anchors``: the supports, as
+    ``(particle, node, e, c0, k, c, length, normal)`` tuples: the kinematic ``particle``
+    holds ``node`` along the unit vector ``e`` at the coordinate ``c0`` (m) through a bond
+    (``k``, ``c``, rest ``length``) and follows it in every other direction; the normal
+    ones' forces add up to the reaction.
+    """
+    w = seg.world
     nrm = seg.normal
     axis = np.asarray(seg.config.axis, dtype=float)
-    # the indenter: a kinematic particle a lever arm away along the normal, bonded to the
-    # tip (the bond is computed every time step, inside the kernels)
     arm = seg.config.outer_radius + 0.02
-    x_tip = w.positions[tip]
-    ind = int(w.add_particles(x_tip + arm * nrm, 1e-4, density=1000.0, fixed=True)[0])
-    w.add_bonds([[tip, ind]], k, damping=c, rest_length=arm)
-    d0 = seg.tip_deflection()
-    base = w.positions[int(seg.parts.core[0])]
+    ind = int(w.add_particles(w.positions[node] + arm * nrm, 1e-4, density=1000.0,
+                              fixed=True)[0])
+    w.add_bonds([[node, ind]], k, damping=c, rest_length=arm)
     knots = _schedule(amps, rate, initial_window)
     t_end = float(knots[0][-1])
     h = substeps * seg.dt
     n_total = int(math.ceil(t_end / h))
     every = max(1, int(round(sample_dt / h)))
     cyc_bounds = knots[0][4::4]  # the probe's end, then each cycle's
-    ts, us, ds, fs, cs = [], [], [], [], []
+    ts, us, ds, fs, cs, rs = [], [], [], [], [], []
     t0 = seg.time
     for q in range(n_total + 1):
         t = q * h
         x = w.positions
         v = w.velocities
-        r = x[ind] - x[tip]
-        length = math.sqrt(float(r @ r))
-        e = r / length
-        f_bond = k * (length - arm) + c * float((v[ind] - v[tip]) @ e)
-        f = f_bond * float(e @ nrm)  # the force on the tip along the normal
-        d = float((x[tip] - base) @ nrm) - d0
+        f = _bond_force(x, v, ind, node, k, c, arm, nrm)  # the force on the node
+        d = deflection(x) - d0
         if q % every == 0 or q == n_total:
-            u_now = float((x[ind] - base) @ nrm) - d0 - arm
+            u_now = float((x[ind] - origin) @ nrm) - d0 - arm
             ts.append(seg.time - t0)
             us.append(u_now)
             ds.append(d)
             fs.append(f)
             cs.append(int(min(np.searchsorted(cyc_bounds, t, side="right"), len(amps)))
                       - 1)
+            if anchors:
+                rs.append(sum(_bond_force(x, v, a, n, ka, ca, lever, nrm)
+                              for a, n, _, _, ka, ca, lever, normal in anchors if normal))
             if progress is not None:
                 progress(min(t / t_end, 1.0))
         if q == n_total:
             break
         # move the indenter to its path's position at the chunk's end, and keep it over
-        # the tip along the axis (a roller: the tip slides along it freely)
+        # the node along the axis (a roller: the node slides along it freely)
         u_next, _ = _path(t + h, knots, profile)
-        target = base + (d0 + arm + u_next) * nrm + float((x[tip] - base) @ axis) * axis
+        target = origin + (d0 + arm + u_next) * nrm + float((x[node] - origin) @ axis) * axis
         if seg.dim == 3:
-            side = x[tip] - base - float((x[tip] - base) @ axis) * axis \
-                - float((x[tip] - base) @ nrm) * nrm
+            side = x[node] - origin - float((x[node] - origin) @ axis) * axis \
+                - float((x[node] - origin) @ nrm) * nrm
             target = target + side
         w.set_velocities([ind], ((target - x[ind]) / h)[None, :])
+        for a, n, e, c0, *_ in anchors:
+            goal = x[n] + (c0 - float(x[n] @ e)) * e
+            w.set_velocities([a], ((goal - x[a]) / h)[None, :])
         seg.step(substeps)
     return BendingLoop(
-        test="cantilever", orientation=orientation, vacuum=float(vacuum), seed=int(seed),
+        test=test, orientation=orientation, vacuum=float(vacuum), seed=int(seed),
         rate=float(rate), amplitudes=amps, indenter_stiffness=float(k),
         time=np.asarray(ts), indenter=np.asarray(us), deflection=np.asarray(ds),
         force=np.asarray(fs), cycle=np.asarray(cs, dtype=np.int64),
-        prepare_time=float(t0), initial_window=float(initial_window))
+        prepare_time=float(t0), initial_window=float(initial_window), span=float(span),
+        reaction=np.asarray(rs) if anchors else None)
 
 
 def rate_dependence(config: SegmentConfig, vacuum: float, seed: int = 0,
-                    **kw) -> tuple[float, BendingLoop, BendingLoop]:
+                    test: str = "cantilever", **kw) -> tuple[float, BendingLoop, BendingLoop]:
     """The largest relative change of the secant stiffnesses when the rate is halved, and
-    the two loops (at ``rate`` and ``rate / 2``)."""
+    the two loops (at ``rate`` and ``rate / 2``) of ``test`` (``"cantilever"`` or
+    ``"three-point"``; ``kw``: its keywords)."""
+    run = {"cantilever": cantilever_test,
+           "three-point": three_point_test}[check_choice("test", test, TESTS)]
     rate = kw.pop("rate", DEFAULT_RATE)
-    a = cantilever_test(config, vacuum, seed, rate=rate, **kw)
-    b = cantilever_test(config, vacuum, seed, rate=0.5 * rate, **kw)
+    a = run(config, vacuum, seed, rate=rate, **kw)
+    b = run(config, vacuum, seed, rate=0.5 * rate, **kw)
     change = max(abs(kb / ka - 1.0) for ka, kb in zip(a.secant_stiffnesses,
                                                         b.secant_stiffnesses, strict=True))
     return float(change), a, b

@@ -775,17 +775,8 @@ class Segment:
         w.set_fixed(np.concatenate([base, base_ring]))
         # the tip cap is a rigid plate: its bonds give ~0.1 r_bead under p_max pi R^2
         cap = np.concatenate([tip, tip_ring])
-        k_cap = max(cfg.k_bond, cfg.p_max * math.pi * R**2 / (0.1 * cfg.bead_radius)
-                    / len(cap))
-        c_cap = 2.0 * 0.1 * math.sqrt(k_cap * m_node)
-        pairs = [(int(core[-1]), int(t)) for t in cap] + [(int(core[-2]), int(t)) for t in cap]
-        # and each cap particle to its nearest neighbours on the cap
-        xc = w.positions[cap]
-        dist = np.linalg.norm(xc[:, None, :] - xc[None, :, :], axis=2)
-        reach = 1.6 * max(1.9 * rm, a)
-        ii, jj = np.nonzero(np.triu(dist < reach, 1))
-        pairs += [(int(cap[i]), int(cap[j])) for i, j in zip(ii, jj, strict=True)]
-        w.add_bonds(pairs, k_cap, c_cap)
+        k_cap, c_cap = self._cap_bond(len(cap), m_node)
+        w.add_bonds(self._cap_pairs(cap, core[-1], core[-2]), k_cap, c_cap)
         # closed pressure surface: the tube, and fans from the end core nodes
         x = w.positions
         tris = [tube[mesh.triangles],
@@ -802,6 +793,34 @@ class Segment:
         area_node = 2.0 * math.pi * R * L / len(tube)
         self._light = np.concatenate([tube, base, tip])
         self._light_true_mass = 930.0 * cfg.membrane_thickness * area_node
+
+    def _cap_bond(self, n_cap: int, m_node: float) -> tuple[float, float]:
+        """Stiffness (N/m) and damping (N s/m) of the bonds that make an end cap of
+        ``n_cap`` particles a rigid plate: together they give about 0.1 r_bead under the
+        full vacuum's load on the cap (``p_max pi R^2``; planar ``p_max 2 R depth``)."""
+        cfg = self.config
+        R = cfg.membrane_radius_m
+        if cfg.dim == 3:
+            k_cap = max(cfg.k_bond, cfg.p_max * math.pi * R**2 / (0.1 * cfg.bead_radius)
+                        / n_cap)
+        else:
+            k_cap = max(cfg.k_bond,
+                        cfg.p_max * 2 * R * cfg.depth_m / (0.1 * cfg.bead_radius) / n_cap)
+        return k_cap, 2.0 * 0.1 * math.sqrt(k_cap * m_node)
+
+    def _cap_pairs(self, cap: np.ndarray, end: int, next_: int) -> list[tuple[int, int]]:
+        """Bonds of a rigid end cap: each cap particle to the core's end node and its
+        neighbour, and each to its neighbours on the cap (planar: the next along the
+        column; 3D: those within 1.6 spacings)."""
+        pairs = [(int(end), int(t)) for t in cap] + [(int(next_), int(t)) for t in cap]
+        if self._dim == 2:
+            return pairs + [(int(cap[q]), int(cap[q + 1])) for q in range(len(cap) - 1)]
+        cfg = self.config
+        xc = self.world.positions[cap]
+        dist = np.linalg.norm(xc[:, None, :] - xc[None, :, :], axis=2)
+        reach = 1.6 * max(1.9 * cfg.membrane_node_radius_m, cfg.membrane_spacing_m)
+        ii, jj = np.nonzero(np.triu(dist < reach, 1))
+        return pairs + [(int(cap[i]), int(cap[j])) for i, j in zip(ii, jj, strict=True)]
 
     def _packed_beads_3d(self) -> np.ndarray:
         """Spheres packed without overlaps in the annular sleeve between the core surface
@@ -874,12 +893,8 @@ class Segment:
         w.set_mass(tip, m_node)
         # the cap is a rigid plate: its bonds deflect ~0.1 r_bead under the full vacuum
         # load on the cap, p_max (2 R) depth
-        k_cap = max(cfg.k_bond,
-                    cfg.p_max * 2 * R * cfg.depth_m / (0.1 * cfg.bead_radius) / len(cap_y))
-        c_cap = 2.0 * 0.1 * math.sqrt(k_cap * m_node)
-        pairs = [(int(core[-1]), int(t)) for t in tip] + [(int(core[-2]), int(t)) for t in tip]
-        pairs += [(int(tip[q]), int(tip[q + 1])) for q in range(len(tip) - 1)]
-        w.add_bonds(pairs, k_cap, c_cap)
+        k_cap, c_cap = self._cap_bond(len(cap_y), m_node)
+        w.add_bonds(self._cap_pairs(tip, core[-1], core[-2]), k_cap, c_cap)
         # membrane lines at y = -R (right) and y = +R (left) from the base cap to the tip cap
         spacing = 2 * rm * 0.95
         ns = max(int(math.ceil(L / spacing)), 2)
@@ -902,8 +917,9 @@ class Segment:
             w.add_bonds(np.stack([np.concatenate([right, left]), nearest], axis=1), k_hoop,
                         0.0, exclude_contact=False, tension_only=True)
         # the closed counter-clockwise loop: right line (base -> tip), up the tip cap,
-        # left line (tip -> base), down the base cap
-        loop = np.concatenate([right, tip, left, base])
+        # left line (tip -> base), down the base cap (the cap is numbered upward, from
+        # the right line's end to the left's)
+        loop = np.concatenate([right, tip, left, base[::-1]])
         w.add_pressure_loop(loop, depth=cfg.depth_m)
         parts.membrane = np.concatenate([right, left])
         parts.base_cap = base
@@ -1058,6 +1074,35 @@ class Segment:
         for q, t in zip(self._tendons, self._tensions, strict=True):
             w.set_tendon_tension(q, float(t))
 
+    @property
+    def base_released(self) -> bool:
+        """Whether :meth:`release_base` freed the clamped base."""
+        return getattr(self, "_base_released", False)
+
+    def release_base(self) -> None:
+        """Free the clamped base, for tests on supports
+        (:func:`jamgym.bench.three_point_test`): the base node and the rod's base tangent
+        (3D: and twist) become free, and the base cap (3D: with the tube's first ring)
+        becomes a rigid plate bonded to the first two core nodes, as the tip cap is. The
+        segment then has no support of its own: add one before stepping under a load.
+        Irreversible."""
+        if self.base_released:
+            raise RuntimeError("release_base: the base is already released")
+        w = self.world
+        core = self.parts.core
+        w.release_clamps()
+        w.set_fixed(core[:1], False)
+        cap = self.parts.base_cap
+        if len(cap):
+            if self._dim == 3:
+                cap = np.concatenate([cap, self.parts.membrane[self._tube.ring(0)]])
+            w.set_fixed(cap, False)
+            m_node = self.config.membrane_node_mass_ratio * float(
+                self._bead_mass(np.array([self.config.bead_radius]))[0])
+            k_cap, c_cap = self._cap_bond(len(cap), m_node)
+            w.add_bonds(self._cap_pairs(cap, core[0], core[1]), k_cap, c_cap)
+        self._base_released = True
+
     def set_vacuum(self, level: float) -> None:
         """Vacuum level in [0, 1] (0 vented, 1 full vacuum)."""
         v = check_real("vacuum", level, 0.0, 1.0)
@@ -1198,9 +1243,12 @@ class Segment:
 
     def external_forces(self) -> np.ndarray:
         """External force on every particle (true weights, payload weight, tip force), N,
-        shape (n, 2); the tendon is not included."""
+        shape (n, dim); the tendon is not included. Particles added to the world after the
+        segment was built (a test rig's probes) carry none."""
         g = np.asarray(self.config.gravity)
         f = self._true_mass[:, None] * g[None, :]
+        if len(f) < self.world.n:
+            f = np.concatenate([f, np.zeros((self.world.n - len(f), self._dim))])
         f[int(self.parts.core[-1])] += self._payload * g + self._tip_force
         return f
 

@@ -51,7 +51,7 @@ __all__ = ["PROTOCOL", "MEASURES", "parse_param", "grid", "read_points", "make_t
            "DESIGN_FIELDS"]
 
 PROTOCOL = 1  # bump when a measurement protocol changes: old cache entries no longer match
-MEASURES = ("stiffness", "deflection", "cantilever", "vibration")
+MEASURES = ("stiffness", "deflection", "cantilever", "three-point", "vibration")
 _FIELDS = {f.name: f for f in dataclasses.fields(SegmentConfig)}
 #: SegmentConfig fields a sweep may vary (scalars; tuples such as ``axis`` are not).
 DESIGN_FIELDS = tuple(n for n, f in _FIELDS.items() if not str(f.type).startswith("tuple"))
@@ -281,18 +281,31 @@ def _deflection(config: SegmentConfig, vacuum: float, seed: int, **kw) -> tuple[
     return flat, dataclasses.asdict(r)
 
 
-def _cantilever(config: SegmentConfig, vacuum: float, seed: int, **kw) -> tuple[dict, dict]:
-    from .bench import cantilever_test
-
-    r = cantilever_test(config, vacuum, seed, **kw)
+def _bending(r) -> tuple[dict, dict]:
+    """The flat row and the detail of a :class:`jamgym.bench.BendingLoop`."""
     flat = {k: v for k, v in r.summary().items() if k not in ("vacuum", "seed")}
-    flat["cantilever"] = flat["initial_stiffness"]  # the quantity the sweep reports
+    flat[r.test] = flat["initial_stiffness"]  # the quantity the sweep reports
     flat["indenter_stiffness"] = r.indenter_stiffness
     flat["sim_time"] = float(r.time[-1] + r.prepare_time)
     detail = {"amplitudes": list(r.amplitudes), "time": r.time, "indenter": r.indenter,
               "deflection": r.deflection, "force": r.force, "cycle": r.cycle,
               "prepare_time": r.prepare_time, "initial_window": r.initial_window}
+    if r.reaction is not None:
+        detail.update(span=r.span, reaction=r.reaction)
     return flat, detail
+
+
+def _cantilever(config: SegmentConfig, vacuum: float, seed: int, **kw) -> tuple[dict, dict]:
+    from .bench import cantilever_test
+
+    return _bending(cantilever_test(config, vacuum, seed, **kw))
+
+
+def _three_point(config: SegmentConfig, vacuum: float, seed: int,
+                 **kw) -> tuple[dict, dict]:
+    from .bench import three_point_test
+
+    return _bending(three_point_test(config, vacuum, seed, **kw))
 
 
 def _vibration(config: SegmentConfig, vacuum: float, seed: int, **kw) -> tuple[dict, dict]:
@@ -316,7 +329,8 @@ def _vibration(config: SegmentConfig, vacuum: float, seed: int, **kw) -> tuple[d
 
 
 _BUILTIN: dict[str, Callable] = {"stiffness": _stiffness, "deflection": _deflection,
-                                 "cantilever": _cantilever, "vibration": _vibration}
+                                 "cantilever": _cantilever, "three-point": _three_point,
+                                 "vibration": _vibration}
 
 
 def _resolve_measure(name: str) -> Callable:
@@ -809,7 +823,8 @@ def run_sweep(points: Sequence[Mapping], seeds: Iterable[int] = (0,), *,
         seeds: packing seeds of every point.
         measure: ``"stiffness"`` (:func:`jamgym.measure.tip_stiffness`), ``"deflection"``
             (:func:`jamgym.measure.steady_deflection`), ``"cantilever"``
-            (:func:`jamgym.bench.cantilever_test`), ``"vibration"``
+            (:func:`jamgym.bench.cantilever_test`), ``"three-point"``
+            (:func:`jamgym.bench.three_point_test`), ``"vibration"``
             (:func:`jamgym.vibration.free_vibration`) or ``"module:function"`` taking
             ``(config, vacuum, seed, **measure_kw)``.
         measure_kw: keyword arguments of the measurement (part of the cache key).

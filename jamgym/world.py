@@ -764,6 +764,24 @@ class World:
         self._rstate[sl, _rod.S_TEXT] = self._per_item("torque", torque, n, lo=None)
         self._have_forces = False
 
+    def release_clamps(self) -> int:
+        """Free every clamped rod end: the planar clamp triplets (first index -1) and the 3D
+        rods' clamp joints lose their stiffness (bending and twist), so the end node's
+        tangent turns freely (a pinned or free end; fix or free the node itself with
+        :meth:`set_fixed`). Returns how many clamps were released."""
+        n = 0
+        if len(self._tidx):
+            c = self._tidx[:, 0] < 0
+            self._tpar[c, 0] = 0.0
+            n += int(c.sum())
+        if len(self._rjoint):
+            c = np.nonzero(self._rjoint[:, 0] < 0)[0]
+            for col in (_rod.J_EI, _rod.J_EI2, _rod.J_GJ):
+                self._rjpar[c, col] = 0.0
+            n += len(c)
+        self._have_forces = False
+        return n
+
     def set_tendon_tension(self, tendon: int, tension: float) -> None:
         """Set tendon ``tendon``'s tension, N (>= 0)."""
         tendon = check_int("tendon", tendon, 0, len(self._tnode) - 1)

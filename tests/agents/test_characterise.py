@@ -14,26 +14,33 @@ BARE = ["--config", '{"sleeve": false, "gravity": [0, 0]}', "--vacuum", "0",
         "--amplitudes", "5", "--rate", "2", "--backend", "serial", "--quiet"]
 
 
-def test_characterise_bare_core_matches_beam_theory_and_resumes(tmp_path, capsys):
+@pytest.mark.parametrize("test, factor", [("cantilever", 3.0), ("three-point", 48.0)])
+def test_characterise_bare_core_matches_beam_theory_and_resumes(tmp_path, capsys, test,
+                                                                factor):
     out = tmp_path / "ch"
-    assert main(["characterise", *BARE, "--out", str(out)]) == 0
+    argv = ["characterise", "--test", test, *BARE, "--out", str(out)]
+    assert main(argv) == 0
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert len(rows) == 1 and rows[0]["status"] == "ok"
     cfg = SegmentConfig(sleeve=False)
-    beam = 3.0 * cfg.EI / cfg.length**3
+    # cantilever 3 E I / L^3; three-point on the full span 48 E I / L^3
+    beam = factor * cfg.EI / cfg.length**3
     assert float(rows[0]["initial_stiffness"]) == pytest.approx(beam, rel=0.01)
     assert float(rows[0]["secant_stiffness_5mm"]) == pytest.approx(beam, rel=0.01)
     for png in ("loops.png", "stiffness.png"):
         assert (out / png).stat().st_size > 10_000
     capsys.readouterr()
-    assert main(["characterise", *BARE, "--out", str(out)]) == 0
+    assert main(argv) == 0
     assert "0 computed, 1 from the cache" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("argv, text", [
     (["--amplitudes", "100"], "--amplitudes"),
     (["--rate", "100"], "--rate"),
-    (["--test", "three-point"], "--test"),
+    (["--test", "four-point"], "--test"),
+    # a quarter of the 150 mm span is the three-point test's largest deflection
+    (["--test", "three-point", "--amplitudes", "40"], "--amplitudes"),
+    (["--test", "three-point", "--span", "200"], "--span"),
     (["--config", "[1]"], "--config"),
 ])
 def test_characterise_bad_input_exits_2(tmp_path, capsys, argv, text):

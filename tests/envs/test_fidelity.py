@@ -144,7 +144,7 @@ def test_rows(reference):
 def test_env_path_fit_ships_with_its_measurement(test_rows):
     """The shipped env-path fit's recorded agreement on the test episodes is what the
     reduced env gives here (the reduced model is deterministic), and it beats the static
-    calibration alone by a wide margin (measured: median distance 0.038 against 0.063 L)."""
+    calibration alone by a wide margin."""
     doc = json.loads(fidelity.ENV_PARAMS_FILE.read_text())
     assert doc["command"] == fidelity.FIT_COMMAND and doc["reference"] == "fidelity_v1.npz"
     assert set(doc["params"]) == set(fidelity.FIT_FIELDS)
@@ -164,14 +164,16 @@ def test_env_path_fit_ships_with_its_measurement(test_rows):
 
 def test_distance_and_returns_bounded(test_rows):
     """What the reduced model holds today (a regression guard, not the issue's target):
-    every test episode within 0.08 L time-averaged, 0.3 relative return."""
-    assert max(r["distance"] for r in test_rows) < 0.08
-    assert max(r["return_rel"] for r in test_rows) < 0.3
+    every test episode within 0.09 L time-averaged, 0.4 relative return (measured: 0.081
+    and 0.37 since the planar pressure-loop fix changed the DEM reference; 0.067 and
+    0.29 against the DEM before it)."""
+    assert max(r["distance"] for r in test_rows) < 0.09
+    assert max(r["return_rel"] for r in test_rows) < 0.4
 
 
 @pytest.mark.xfail(strict=True, reason="issue 21 item 4 not met: median time-averaged "
-                   "centreline distance 0.038 L (target 0.01), median return difference "
-                   "10.0 % (target 10 %); docs/reduced.md")
+                   "centreline distance 0.048 L (target 0.01), median return difference "
+                   "11.7 % (target 10 %); docs/reduced.md")
 def test_agreement_meets_the_issue_targets(test_rows):
     s = summarize(test_rows)
     assert s["distance"]["median"] <= 0.01 and s["return_rel"]["median"] <= 0.10

@@ -188,3 +188,16 @@ def test_episode_does_not_depend_on_numpy_or_blas_kernels():
     for extra in variants:
         assert _episode(extra) == ref, extra
 
+
+def test_module_command_runs_the_imported_module(monkeypatch):
+    """``python -m envs.shipped`` runs ``envs.shipped.main``, the copy whose ``disabled()``
+    the envs consult. (Run as its own ``__main__`` copy it loaded the shipped states
+    instead of recomputing them: ``--check`` passed whatever the code did, and a
+    regeneration wrote the old states back.)"""
+    import runpy
+
+    calls = []
+    monkeypatch.setattr(shipped, "main", lambda argv=None: calls.append(argv) or 0)
+    with pytest.raises(SystemExit) as exit_:
+        runpy.run_module("envs.shipped", run_name="__main__")
+    assert exit_.value.code == 0 and calls == [None]

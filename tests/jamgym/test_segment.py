@@ -24,6 +24,25 @@ def test_state_restore_replays_bit_for_bit():
     assert np.array_equal(a, seg.world.positions)
 
 
+@pytest.mark.parametrize("axis", [(0.0, -1.0), (1.0, 0.0)])
+def test_planar_pressure_loop_is_the_sleeve_outline(axis):
+    """The vacuum acts on a simple counter-clockwise polygon around the sleeve: its
+    enclosed area (shoelace) is the rectangle ``2 R L`` of membrane node centres, and its
+    edges join neighbours only. (Before the fix the base cap was walked upward: two
+    edges of 2 R crossed the cap and pushed the membrane nodes next to the base along the
+    axis with about 34 N each at full vacuum.)"""
+    cfg = SegmentConfig(axis=axis)
+    seg = Segment(cfg, seed=0, relax=False)
+    area = seg.world.bonded_energy()["pressure_volume"] / cfg.depth_m
+    assert area == pytest.approx(2.0 * cfg.membrane_radius_m * cfg.length, rel=1e-9)
+    x = seg.world.positions[seg.parts.loop]
+    edges = np.linalg.norm(np.roll(x, -1, axis=0) - x, axis=1)
+    # the longest: each cap's step across the core, between its particles either side
+    gap = 2.0 * (cfg.core_radius + cfg.membrane_node_radius_m)
+    assert edges.max() == pytest.approx(gap, rel=1e-9)
+    assert np.sum(edges > 2.5 * cfg.membrane_node_radius_m) == 2
+
+
 def test_vacuum_overlap_stays_small():
     """Under full vacuum (80 kPa) the mean bead overlap stays below 1 % of the radius."""
     seg = Segment(SegmentConfig(), seed=0)
