@@ -118,9 +118,11 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
       tendon side. A vented segment, ~9 N/m, gives way by 0.04-0.11 L; a jammed one,
       ~1000 N/m, by a fraction of a millimetre;
     - holding the tendon costs four times more (``actuation_weight`` 0.2);
-    - the start state has been through one vacuum cycle, so the sleeve is compacted. The
-      first jam of a fresh sleeve shortens the segment by 7.5 % of L, after one cycle by
-      3.9 % (tested).
+    - the start state has been through one vacuum cycle. Before the planar pressure-loop
+      fix (2026-12-25) that compacted the sleeve: the first jam of a fresh sleeve
+      shortened the segment by 7.5 % of L, after one cycle by 3.9 %. Since the fix a jam
+      shortens the fresh segment by 3.9 % and the conditioned one by 5.9 % (a strict
+      xfail in the tests: not diagnosed).
 
     ## Action Space
 

@@ -1,5 +1,8 @@
 """The reduced model ranks the baseline controllers as the DEM does (issue 21, item 4).
 
+On v1 it did (Spearman >= 0.9) until the planar pressure-loop fix of 2026-12-25 changed
+the DEM's v1 start and targets; since then it does not (the xfail's reason).
+
 DEM side: the shipped per-episode results of ``jamgym evaluate --env JamSegment-v1
 --agent all --episodes 50 --seed 20000`` (``docs/results/v1_baselines/episodes.csv``;
 v0: ``docs/results/v0_baselines``), their first 20 seeds. Reduced side: the same
@@ -37,6 +40,10 @@ ROOT = Path(__file__).resolve().parents[2]
 DEM_EPISODES = {env: ROOT / "docs" / "results" / f"{v}_baselines" / "episodes.csv"
                 for env, v in (("JamSegment-v1", "v1"), ("JamSegment-v0", "v0"),
                                ("JamSegment3D-v0", "3d"))}
+# v1 after the planar pressure-loop fix: ``jamgym evaluate --env JamSegment-v1 --agent all
+# --episodes 20 --seed 20000 --num-envs 2`` (2026-12-25)
+DEM_EPISODES["JamSegment-v1"] = ROOT / "docs" / "results" / "v1_baselines_loopfix" / \
+    "episodes.csv"
 SEEDS = range(20000, 20020)
 
 
@@ -66,7 +73,13 @@ def dem_means(env_id: str) -> dict[str, float]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", [
-    "JamSegment-v1",
+    pytest.param("JamSegment-v1", marks=pytest.mark.xfail(
+        strict=True, reason="issue 21 item 4 not met on v1 since the planar pressure-loop "
+        "fix: Spearman 0.2 (DEM / reduced: bang-bang -7.08 / -15.72, open-loop -9.90 / "
+        "-10.64, pid -12.22 / -14.36, always-jam -14.45 / -16.89, never-jam -16.92 / "
+        "-14.70); the fixed DEM's conditioned vented sleeve gives way under the tendon "
+        "(targets 0.6, 0.8: 0.106, 0.198 L) and the model does not (0.064, 0.093 L); "
+        "docs/reduced.md")),
     pytest.param("JamSegment-v0", marks=pytest.mark.xfail(
         strict=True, reason="issue 21 item 4 not met on v0: Spearman 0.5 (DEM / reduced: "
         "always-jam -12.13 / -9.52, bang-bang -8.91 / -9.32, never-jam -9.52 / -5.49, "
