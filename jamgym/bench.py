@@ -293,6 +293,23 @@ def _path(t: float, knots: tuple[np.ndarray, np.ndarray], profile: str) -> tuple
             float(du * 0.5 * math.pi / T * math.sin(math.pi * s)))
 
 
+def _checked(vacuum, orientation, amplitudes, largest: float, rate, profile, substeps,
+             zeta, initial_window) -> tuple:
+    """A bending test's common arguments, checked (each error names its argument):
+    ``amplitudes`` (m) in ``(0, largest]``."""
+    vacuum = check_real("vacuum", vacuum, 0.0, 1.0)
+    orientation = check_choice("orientation", orientation, ORIENTATIONS)
+    amps = tuple(float(check_real("amplitudes", a, 0.0, largest, lo_open=True))
+                 for a in np.atleast_1d(np.asarray(amplitudes, dtype=float)))
+    if not amps:
+        raise ValueError("amplitudes must hold at least one deflection, m")
+    return (vacuum, orientation, amps, check_real("rate", rate, 0.0, 0.05, lo_open=True),
+            check_choice("profile", profile, PROFILES),
+            check_int("substeps", substeps, 1, 1000),
+            check_real("indenter_damping_ratio", zeta, 0.0, 2.0),
+            check_real("initial_window", initial_window, 0.0, amps[0], lo_open=True))
+
+
 def cantilever_test(config: SegmentConfig, vacuum: float, seed: int = 0, *,
                     orientation: str = "hanging",
                     amplitudes: tuple[float, ...] = DEFAULT_AMPLITUDES,
@@ -329,19 +346,10 @@ def cantilever_test(config: SegmentConfig, vacuum: float, seed: int = 0, *,
     """
     from .measure import prepare
 
-    vacuum = check_real("vacuum", vacuum, 0.0, 1.0)
-    orientation = check_choice("orientation", orientation, ORIENTATIONS)
-    amps = tuple(float(check_real("amplitudes", a, 0.0, 0.5 * config.length, lo_open=True))
-                 for a in np.atleast_1d(np.asarray(amplitudes, dtype=float)))
-    if not amps:
-        raise ValueError("amplitudes must hold at least one deflection, m")
-    rate = check_real("rate", rate, 0.0, 0.05, lo_open=True)
-    profile = check_choice("profile", profile, PROFILES)
-    substeps = check_int("substeps", substeps, 1, 1000)
-    indenter_damping_ratio = check_real("indenter_damping_ratio", indenter_damping_ratio,
-                                        0.0, 2.0)
-    initial_window = check_real("initial_window", initial_window, 0.0, amps[0],
-                                lo_open=True)
+    vacuum, orientation, amps, rate, profile, substeps, indenter_damping_ratio, \
+        initial_window = _checked(vacuum, orientation, amplitudes, 0.5 * config.length,
+                                  rate, profile, substeps, indenter_damping_ratio,
+                                  initial_window)
     cfg = oriented(config, orientation)
     seg, _ = prepare(cfg, vacuum, seed, damping_rate=damping_rate, ramp_time=ramp_time,
                      ramp_steps=ramp_steps, settle_kw=settle_kw)
@@ -404,24 +412,15 @@ def three_point_test(config: SegmentConfig, vacuum: float, seed: int = 0, *,
     """
     from .measure import _damped, ramp_vacuum, settle
 
-    vacuum = check_real("vacuum", vacuum, 0.0, 1.0)
-    orientation = check_choice("orientation", orientation, ORIENTATIONS)
     n = config.n_core
     if n % 2 == 0:
         raise ValueError(f"three_point_test needs a midspan core node: "
                          f"SegmentConfig.n_core={n} must be odd")
     span = support_span(config, span)
     half = int(round(0.5 * span / config.dx))
-    amps = tuple(float(check_real("amplitudes", a, 0.0, 0.25 * span, lo_open=True))
-                 for a in np.atleast_1d(np.asarray(amplitudes, dtype=float)))
-    if not amps:
-        raise ValueError("amplitudes must hold at least one deflection, m")
-    rate = check_real("rate", rate, 0.0, 0.05, lo_open=True)
-    profile = check_choice("profile", profile, PROFILES)
-    substeps = check_int("substeps", substeps, 1, 1000)
-    zeta = check_real("indenter_damping_ratio", indenter_damping_ratio, 0.0, 2.0)
-    initial_window = check_real("initial_window", initial_window, 0.0, amps[0],
-                                lo_open=True)
+    vacuum, orientation, amps, rate, profile, substeps, zeta, initial_window = _checked(
+        vacuum, orientation, amplitudes, 0.25 * span, rate, profile, substeps,
+        indenter_damping_ratio, initial_window)
     seg = Segment(_damped(oriented(config, orientation), damping_rate), seed=seed)
     seg.release_base()
     core = seg.parts.core
