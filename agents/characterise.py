@@ -97,6 +97,7 @@ def _prepare(args: argparse.Namespace) -> dict:
                 "measure": "vibration"}
     amps = _amplitudes(args.amplitudes)
     kw = {"orientation": args.orientation, "amplitudes": list(amps), "rate": rate}
+    span = None
     if args.test == "three-point":
         from jamgym.bench import support_span
 
@@ -118,7 +119,7 @@ def _prepare(args: argparse.Namespace) -> dict:
     prepare_out(args.out, ["results.csv", "results.parquet", "sweep.json", "loops.png",
                            "stiffness.png"], overwrite=True)
     return {"points": points, "seeds": seeds, "base": base, "kw": kw,
-            "measure": args.test}
+            "measure": args.test, "span": span}
 
 
 def _loops(out: Path, rows: list[dict]) -> list[tuple[dict, dict]]:
@@ -310,9 +311,8 @@ def _cantilever_plots(args, plan, res, out: Path) -> list[str]:
     amps = tuple(plan["kw"]["amplitudes"])
     title = f"{args.dim}D default, {args.test}, {args.orientation}"
     where = "midspan" if args.test == "three-point" else "tip"
-    if args.test == "three-point":
-        span = plan["kw"].get("span", plan["base"].length)
-        title += f", span {span * 1e3:.4g} mm"
+    if plan["span"] is not None:
+        title += f", span {plan['span'] * 1e3:.4g} mm"
     loops = _loops(out, res.rows)
     if loops:
         plot_loops(loops, out / "loops.png", title, where)

@@ -431,13 +431,11 @@ def three_point_test(config: SegmentConfig, vacuum: float, seed: int = 0, *,
         settle(rig, None, **(settle_kw or {}))
     ramp_vacuum(rig, vacuum, ramp_time, ramp_steps)
     settle(rig, None, **(settle_kw or {}))
-    k, c = _probe_bond(seg, rig.mid, indenter_stiffness, zeta, 1e6, "indenter_stiffness")
-    if load_damping_rate is not None:
-        seg.world.damping_rate = check_real("load_damping_rate", load_damping_rate, 0.0, None)
     x = seg.world.positions
     origin = 0.5 * (x[rig.lo] + x[rig.hi])
-    return _drive(seg, rig.mid, k, c, origin, rig.tip_deflection(), rig.midspan,
-                  rig.anchors, test="three-point", vacuum=vacuum, seed=seed,
+    return _drive(seg, rig.mid, (indenter_stiffness, zeta, 1e6), load_damping_rate, origin,
+                  rig.tip_deflection(), rig.midspan, rig.anchors, test="three-point",
+                  vacuum=vacuum, seed=seed,
                   orientation=orientation, amps=amps, rate=rate, substeps=substeps,
                   sample_dt=sample_dt, initial_window=initial_window, progress=progress,
                   profile=profile, span=span)
@@ -488,16 +486,10 @@ class _Rig:
     def tip_deflection(self) -> float:
         return self.midspan(self._seg.world.positions)
 
-    def _track(self) -> None:
-        w = self._seg.world
-        x = w.positions
-        h = self._substeps * self._seg.dt
-        for a, n, e, c0, *_ in self.anchors:
-            w.set_velocities([a], ((x[n] + (c0 - float(x[n] @ e)) * e - x[a]) / h)[None, :])
-
     def step(self, n: int = 1) -> None:
+        w = self._seg.world
         while n > 0:
-            self._track()
+            _move_anchors(w, self.anchors, w.positions, self._substeps * self._seg.dt)
             q = min(n, self._substeps)
             self._seg.step(q)
             n -= q
@@ -510,19 +502,17 @@ def _load(seg: Segment, vacuum, seed, orientation, amps, rate, indenter_stiffnes
           zeta, substeps, sample_dt, load_damping_rate, initial_window,
           progress, profile) -> BendingLoop:
     tip = int(seg.parts.core[-1])
-    k, c = _probe_bond(seg, tip, indenter_stiffness, zeta, 1e5, "indenter_stiffness")
-    if load_damping_rate is not None:
-        seg.world.damping_rate = check_real("load_damping_rate", load_damping_rate, 0.0, None)
     nrm = seg.normal
     base = seg.world.positions[int(seg.parts.core[0])]
 
     def deflection(x: np.ndarray) -> float:
         return float((x[tip] - base) @ nrm)
 
-    return _drive(seg, tip, k, c, base, seg.tip_deflection(), deflection, [],
-                  test="cantilever", vacuum=vacuum, seed=seed, orientation=orientation,
-                  amps=amps, rate=rate, substeps=substeps, sample_dt=sample_dt,
-                  initial_window=initial_window, progress=progress, profile=profile)
+    return _drive(seg, tip, (indenter_stiffness, zeta, 1e5), load_damping_rate, base,
+                  seg.tip_deflection(), deflection, [], test="cantilever", vacuum=vacuum,
+                  seed=seed, orientation=orientation, amps=amps, rate=rate,
+                  substeps=substeps, sample_dt=sample_dt, initial_window=initial_window,
+                  progress=progress, profile=profile)
 
 
 def _probe_bond(seg: Segment, node: int, stiffness: float | None, zeta: float, cap: float,
@@ -549,14 +539,25 @@ def _bond_force(x: np.ndarray, v: np.ndarray, a: int, node: int, k: float, c: fl
     return f_bond * float(e @ nrm)
 
 
-def _drive(seg: Segment, node: int, k: float, c: float, origin: np.ndarray, d0: float,
-           deflection, anchors: list, *, test: str, vacuum, seed, orientation, amps,
-           rate, substeps, sample_dt, initial_window, progress, profile,
+def _move_anchors(w, anchors: list, x: np.ndarray, h: float) -> None:
+    """Set each support particle's velocity so that in ``h`` s it reaches its node's
+    position with its own coordinate ``c0`` along its held direction ``e`` (see
+    :func:`_drive`'s ``anchors``)."""
+    for a, n, e, c0, *_ in anchors:
+        goal = x[n] + (c0 - float(x[n] @ e)) * e
+        w.set_velocities([a], ((goal - x[a]) / h)[None, :])
+
+
+def _drive(seg: Segment, node: int, bond: tuple, load_damping_rate, origin: np.ndarray,
+           d0: float, deflection, anchors: list, *, test: str, vacuum, seed, orientation,
+           amps, rate, substeps, sample_dt, initial_window, progress, profile,
            span: float = math.nan) -> BendingLoop:
     """Run the indenter schedule on ``node`` and record the loop.
 
     The indenter is a kinematic particle a lever arm (the outer radius + 2 cm) from
-    ``node`` along the normal, bonded to it (``k``, ``c``). ``origin`` is the fixed point
+    ``node`` along the normal, bonded to it (``bond``: the requested stiffness, the
+    damping ratio and the stiffness cap of :func:`_probe_bond`). The background damping
+    is ``load_damping_rate`` during the loading (None: as it is). ``origin`` is the fixed point
     the indenter's path is measured from, ``deflection(x)`` the node's displacement
     coordinate along the normal (``d0`` at the start). ``anchors``: the supports, as
     ``(particle, node, e, c0, k, c, length, normal)`` tuples: the kinematic ``particle``
@@ -564,7 +565,10 @@ def _drive(seg: Segment, node: int, k: float, c: float, origin: np.ndarray, d0: 
     (``k``, ``c``, rest ``length``) and follows it in every other direction; the normal
     ones' forces add up to the reaction.
     """
+    k, c = _probe_bond(seg, node, bond[0], bond[1], bond[2], "indenter_stiffness")
     w = seg.world
+    if load_damping_rate is not None:
+        w.damping_rate = check_real("load_damping_rate", load_damping_rate, 0.0, None)
     nrm = seg.normal
     axis = np.asarray(seg.config.axis, dtype=float)
     arm = seg.config.outer_radius + 0.02
@@ -609,9 +613,7 @@ def _drive(seg: Segment, node: int, k: float, c: float, origin: np.ndarray, d0: 
                 - float((x[node] - origin) @ nrm) * nrm
             target = target + side
         w.set_velocities([ind], ((target - x[ind]) / h)[None, :])
-        for a, n, e, c0, *_ in anchors:
-            goal = x[n] + (c0 - float(x[n] @ e)) * e
-            w.set_velocities([a], ((goal - x[a]) / h)[None, :])
+        _move_anchors(w, anchors, x, h)
         seg.step(substeps)
     return BendingLoop(
         test=test, orientation=orientation, vacuum=float(vacuum), seed=int(seed),

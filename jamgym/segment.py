@@ -601,6 +601,7 @@ class Segment:
     """
 
     MAX_SPEED = 50.0  # m/s: nothing in a soft segment moves this fast unless it diverged
+    _base_released = False  # until release_base (a class default: older pickles lack it)
 
     def __init__(self, config: SegmentConfig | None = None, seed: int = 0,
                  relax: bool = True) -> None:
@@ -754,8 +755,7 @@ class Segment:
         n_around = max(6, int(math.ceil(2.0 * math.pi * R / a)))
         n_rings = max(2, int(round(L / (a * math.sqrt(3.0) / 2.0))))
         mesh = tube_mesh(R, L, n_around, n_rings)
-        m_bead = float(self._bead_mass(np.array([cfg.bead_radius]))[0])
-        m_node = cfg.membrane_node_mass_ratio * m_bead
+        m_node = self._membrane_node_mass
         tube = w.add_particles(self._local(*mesh.points.T), rm, density=1000.0)
         w.set_mass(tube, m_node)
         # in-plane stretching of a triangular spring net: 2D Young's modulus 2 k / sqrt(3),
@@ -793,6 +793,14 @@ class Segment:
         area_node = 2.0 * math.pi * R * L / len(tube)
         self._light = np.concatenate([tube, base, tip])
         self._light_true_mass = 930.0 * cfg.membrane_thickness * area_node
+
+    @property
+    def _membrane_node_mass(self) -> float:
+        """Inertial mass of a membrane or cap node before mass scaling, kg:
+        ``membrane_node_mass_ratio`` times a mean bead's (row's) mass."""
+        cfg = self.config
+        return cfg.membrane_node_mass_ratio * float(
+            self._bead_mass(np.array([cfg.bead_radius]))[0])
 
     def _cap_bond(self, n_cap: int, m_node: float) -> tuple[float, float]:
         """Stiffness (N/m) and damping (N s/m) of the bonds that make an end cap of
@@ -880,8 +888,7 @@ class Segment:
         R = cfg.membrane_radius_m
         L = cfg.length
         core = parts.core
-        rb = cfg.bead_radius
-        m_node = cfg.membrane_node_mass_ratio * float(self._bead_mass(np.array([rb]))[0])
+        m_node = self._membrane_node_mass
         # caps: columns of particles across the sleeve at s = 0 and s = L (core excluded)
         ys = np.arange(cfg.core_radius + rm, R + 1e-12, 2 * rm * 0.95)
         ys = np.concatenate([ys[ys < R - 0.5 * rm], [R]])
@@ -1077,7 +1084,7 @@ class Segment:
     @property
     def base_released(self) -> bool:
         """Whether :meth:`release_base` freed the clamped base."""
-        return getattr(self, "_base_released", False)
+        return self._base_released
 
     def release_base(self) -> None:
         """Free the clamped base, for tests on supports
@@ -1097,9 +1104,7 @@ class Segment:
             if self._dim == 3:
                 cap = np.concatenate([cap, self.parts.membrane[self._tube.ring(0)]])
             w.set_fixed(cap, False)
-            m_node = self.config.membrane_node_mass_ratio * float(
-                self._bead_mass(np.array([self.config.bead_radius]))[0])
-            k_cap, c_cap = self._cap_bond(len(cap), m_node)
+            k_cap, c_cap = self._cap_bond(len(cap), self._membrane_node_mass)
             w.add_bonds(self._cap_pairs(cap, core[0], core[1]), k_cap, c_cap)
         self._base_released = True
 
