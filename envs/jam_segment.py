@@ -119,10 +119,12 @@ class JamSegmentEnv(gym.Env[np.ndarray, np.ndarray]):
       ~1000 N/m, by a fraction of a millimetre;
     - holding the tendon costs four times more (``actuation_weight`` 0.2);
     - the start state has been through one vacuum cycle. Before the planar pressure-loop
-      fix (2026-12-25) that compacted the sleeve: the first jam of a fresh sleeve
-      shortened the segment by 7.5 % of L, after one cycle by 3.9 %. Since the fix a jam
-      shortens the fresh segment by 3.9 % and the conditioned one by 5.9 % (a strict
-      xfail in the tests: not diagnosed).
+      fix (2026-12-25) that compacted the sleeve for good, an artefact of the fault (the
+      loop pushed the sleeve along the axis): the first jam shortened a fresh segment by
+      7.5 % of L and left it 2-5 % shorter vented. Since the fix the vented sleeve carries
+      no axial load and the core restores the length after every cycle (within 0.11 % of
+      L over 5 packings x 5 cycles); a jam shortens by 3.2-7.8 %, with no trend over the
+      cycles. The cycle now only rearranges the beads; it stays, as it defines the task.
 
     ## Action Space
 

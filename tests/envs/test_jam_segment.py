@@ -399,32 +399,45 @@ def test_lateral_load_is_applied_with_the_payload_and_pushes_the_tip():
         JamSegmentEnv(conditioning_cycles=11, **KW)
 
 
-def _jam_shortening(env) -> float:
-    """Tip shortening along the axis (units of L) of the start state jammed at full vacuum
-    for 0.2 s (damped)."""
+def _vacuum_cycle(env) -> tuple[float, float, float]:
+    """Axial tip-base distance (units of L) of the start state, after a full-vacuum jam of
+    0.2 s (damped) and after venting and settling as the env's start protocol does."""
     seg = env.segment
     seg.set_state(env._start_state)
     axis = np.asarray(env.config.axis)
-    s0 = float((seg.tip_position() - seg.core_positions()[0]) @ axis)
+
+    def axial() -> float:
+        return float((seg.tip_position() - seg.core_positions()[0]) @ axis) / env.config.length
+
+    s0 = axial()
     seg.world.damping_rate = 20.0
     seg.set_vacuum(1.0)
     seg.run(0.2)
-    s1 = float((seg.tip_position() - seg.core_positions()[0]) @ axis)
+    s1 = axial()
+    seg.world.damping_rate = env._settle_damping
+    seg.set_vacuum(0.0)
+    seg.run(env.settle_time)
+    s2 = axial()
     seg.set_state(env._start_state)
-    return (s0 - s1) / env.config.length
+    return s0, s1, s2
 
 
-@pytest.mark.xfail(strict=True, reason="since the planar pressure-loop fix (2026-12-25) a "
-                   "jam shortens the fresh segment by 3.9 % of L and the conditioned one by "
-                   "5.9 % (before: 7.5 % and 3.9 %, the fresh sleeve pushed along the axis "
-                   "by the fault): the conditioning no longer pre-compacts; not diagnosed")
-def test_a_conditioning_cycle_pre_compacts_the_sleeve(record_property):
-    """A fresh sleeve (area fraction 0.74) compacts for good when first jammed: a jam
-    shortens the segment by 7.5 % of L. After one vacuum cycle (``conditioning_cycles=1``,
-    JamSegment-v1) a jam shortens it by 3.9 %: the reversible part, the sleeve and core
-    squeezed by the vacuum (measured: 3.1 % after two cycles)."""
-    fresh = _jam_shortening(JamSegmentEnv(**KW))
-    cond = _jam_shortening(JamSegmentEnv(conditioning_cycles=1, **KW))
-    record_property("jam_shortening_fresh_conditioned", (fresh, cond))
-    print(f"\njam shortening: fresh {fresh:.4f} L, conditioned {cond:.4f} L")
-    assert fresh > 0.05 and cond < 0.6 * fresh, (fresh, cond)
+def test_a_vacuum_cycle_leaves_no_lasting_compaction(record_property):
+    """Vented, the sleeve carries no axial load, so the elastic core restores the segment's
+    length after every vacuum cycle: the conditioned start (v1, one cycle) is as long as the
+    fresh one (v0), and each cycles back to its vented length. Measured over 5 packings x
+    5 cycles (docs/environments.md): the vented length returns within 0.11 % of L, and a jam
+    shortens by 3.2-7.8 % of L, with no trend over the cycles. Until the planar
+    pressure-loop fix (2026-12-25) the loop's faulty edges across the base cap pushed the
+    sleeve along the axis: the first jam shortened a fresh segment by 6.9-8.2 % and left it
+    2.3-5.1 % shorter when vented (packings 0-2), and this test fails on that loop (starts
+    recomputed under ``envs.shipped.disabled()``: vented 0.9738 L after the first cycle)."""
+    f0, f1, f2 = _vacuum_cycle(JamSegmentEnv(**KW))
+    c0, c1, c2 = _vacuum_cycle(JamSegmentEnv(conditioning_cycles=1, **KW))
+    record_property("vacuum_cycle_fresh_conditioned", ((f0, f1, f2), (c0, c1, c2)))
+    print(f"\nfresh {f0:.4f} -> jammed {f1:.4f} -> vented {f2:.4f} L; "
+          f"conditioned {c0:.4f} -> {c1:.4f} -> {c2:.4f} L")
+    assert abs(c0 - f0) < 2e-3, (f0, c0)  # one cycle earlier: no lasting shortening
+    assert abs(f2 - f0) < 2e-3 and abs(c2 - c0) < 2e-3, (f0, f2, c0, c2)
+    for jam in (f0 - f1, c0 - c1):  # measured 0.032-0.078 over 25 cycles
+        assert 0.02 < jam < 0.10, (f0 - f1, c0 - c1)
