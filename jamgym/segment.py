@@ -144,6 +144,14 @@ class SegmentConfig:
             ``E t l depth / R^2`` (a tube of radius R resists swelling by ``E t / R^2``
             per area; two planar membrane lines alone would balloon under the beads'
             weight).
+        membrane_prestrain: hoop strain of the membrane as fitted over the sleeve, in
+            [0, 0.5] (default 0: a tube exactly the sleeve's size). A latex tube of rest
+            radius ``R / (1 + eps)`` stretched to R carries the hoop tension ``E t eps``
+            and squeezes the sleeve by the Laplace pressure ``E t eps / R``
+            (:attr:`prestress_pressure`) even when vented. Planar: the hoop springs'
+            rest length is shortened by ``eps R`` (needs ``membrane_hoop``); 3D: the
+            tube's springs get the eigenstrain of a pure hoop tension ``E t eps`` (no
+            axial tension loads the caps).
 
     Contacts and jamming
         contact_stiffness: normal contact stiffness per sphere contact, N/m (a 2D bead row
@@ -228,6 +236,7 @@ class SegmentConfig:
     membrane_node_mass_ratio: float = 1.0
     membrane_hoop: bool = True
     membrane_node_spacing: float | None = None
+    membrane_prestrain: float = 0.0
 
     contact_stiffness: float | None = None
     restitution: float = 0.3
@@ -313,6 +322,10 @@ class SegmentConfig:
         check_real(c + "core_poisson_ratio", self.core_poisson_ratio, -1.0, 0.5,
                    lo_open=True)
         check_real(c + "bend_direction", self.bend_direction)
+        check_real(c + "membrane_prestrain", self.membrane_prestrain, 0.0, 0.5)
+        if self.membrane_prestrain > 0.0 and d == 2 and not self.membrane_hoop:
+            raise ValueError(f"{c}membrane_prestrain={self.membrane_prestrain!r} needs "
+                             "membrane_hoop=True in 2D (the hoop springs carry it)")
         if self.membrane_node_spacing is not None:
             check_real(c + "membrane_node_spacing", self.membrane_node_spacing,
                        2.0 * self.membrane_node_radius_m, None)
@@ -435,6 +448,13 @@ class SegmentConfig:
         return float(self.membrane_node_radius)
 
     @property
+    def prestress_pressure(self) -> float:
+        """Laplace pressure of the prestrained membrane on the sleeve,
+        ``E t membrane_prestrain / R``, Pa (0 by default)."""
+        return self.membrane_youngs_modulus * self.membrane_thickness \
+            * self.membrane_prestrain / self.membrane_radius_m
+
+    @property
     def membrane_radius_m(self) -> float:
         """Lateral distance of the membrane centreline from the axis, m."""
         return self.core_radius + self.sleeve_thickness + self.membrane_node_radius_m
@@ -519,6 +539,9 @@ class SegmentConfig:
         if self.dim == 2:
             for k in _ONLY_3D:
                 d.pop(k)
+        for k, default in _ADDED_FIELDS.items():  # keys made before these fields existed
+            if d[k] == default:
+                d.pop(k)
         return d
 
     # ----------------------------------------------------------------- 3D quantities
@@ -579,6 +602,8 @@ class SegmentConfig:
 
 _ONLY_3D = ("dim", "core_poisson_ratio", "membrane_node_spacing", "tendon_angles",
             "bend_direction")
+#: fields added after cache keys and shipped data were made: left out at their default
+_ADDED_FIELDS = {"membrane_prestrain": 0.0}
 
 
 @dataclass
@@ -762,7 +787,12 @@ class Segment:
         # so k = sqrt(3)/2 E t for the latex sheet (its Poisson ratio is the net's 1/3)
         k_mem = math.sqrt(3.0) / 2.0 * cfg.membrane_youngs_modulus * cfg.membrane_thickness
         c_mem = 2.0 * 0.3 * math.sqrt(k_mem * 0.5 * m_node)
-        w.add_bonds(tube[mesh.edges], k_mem, c_mem)
+        ring = np.arange(len(mesh.points)) // n_around
+        r0, r1 = ring[mesh.edges[:, 0]], ring[mesh.edges[:, 1]]
+        share = np.where((r0 == r1) & ((r0 == 0) | (r0 == n_rings)), 0.5, 1.0)
+        w.add_bonds(tube[mesh.edges], k_mem, c_mem,
+                    rest_length=self._prestrained_lengths(tube[mesh.edges], int(core[0]),
+                                                          share))
         base_ring = tube[mesh.ring(0)]
         tip_ring = tube[mesh.ring(-1)]
         # end caps: rings of particles from the core surface out to the tube
@@ -793,6 +823,37 @@ class Segment:
         area_node = 2.0 * math.pi * R * L / len(tube)
         self._light = np.concatenate([tube, base, tip])
         self._light_true_mass = 930.0 * cfg.membrane_thickness * area_node
+
+    def _prestrained_lengths(self, pairs: np.ndarray, base: int,
+                             share: np.ndarray) -> np.ndarray:
+        """Rest lengths of the 3D tube's springs, m: the built lengths with the
+        eigenstrain that gives a pure hoop tension ``E t membrane_prestrain`` (N/m) on the
+        built tube. The net's membrane stiffness ``sum_e k l^2 n n n n / A`` (A = 2 pi R L)
+        is that of its actual triangles (not quite equilateral, so not quite the latex's);
+        the eigenstrain solves it for hoop tension T, no axial tension and no shear, and
+        each edge's rest length takes its share ``n . eps* . n``. ``base``: the particle
+        on the axis at s = 0; ``share``: each edge's adjacent triangles over 2 (the end
+        rings' edges border one triangle, so they count half in the net's stiffness)."""
+        x = self.world.positions
+        e = x[pairs[:, 1]] - x[pairs[:, 0]]
+        length = np.linalg.norm(e, axis=1)
+        cfg = self.config
+        if cfg.membrane_prestrain == 0.0:
+            return length
+        a = self._a
+        mid = 0.5 * (x[pairs[:, 0]] + x[pairs[:, 1]]) - x[base]
+        radial = mid - np.outer(mid @ a, a)
+        radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+        c = np.einsum("ij,ij->i", e, np.cross(a, radial)) / length  # hoop cosine
+        s = (e @ a) / length  # axial cosine
+        k = np.sqrt(3.0) / 2.0 * cfg.membrane_youngs_modulus * cfg.membrane_thickness
+        area = 2.0 * math.pi * cfg.membrane_radius_m * cfg.length
+        stress = np.stack([c * c, s * s, c * s], axis=1)  # n n, components hh, aa, ha
+        strain = np.stack([c * c, s * s, 2.0 * c * s], axis=1)  # n . eps . n
+        m = (share * k * length**2)[:, None, None] * stress[:, :, None] * strain[:, None, :]
+        tension = cfg.membrane_youngs_modulus * cfg.membrane_thickness * cfg.membrane_prestrain
+        eig = np.linalg.solve(m.sum(axis=0) / area, np.array([tension, 0.0, 0.0]))
+        return length * (1.0 - strain @ eig)  # tension k l (n . eps* . n), exactly
 
     @property
     def _membrane_node_mass(self) -> float:
@@ -921,8 +982,12 @@ class Segment:
             s_core = np.arange(cfg.n_core) * cfg.dx
             s_mem = np.concatenate([s, s[::-1]])
             nearest = core[np.argmin(np.abs(s_core[None, :] - s_mem[:, None]), axis=1)]
-            w.add_bonds(np.stack([np.concatenate([right, left]), nearest], axis=1), k_hoop,
-                        0.0, exclude_contact=False, tension_only=True)
+            pairs = np.stack([np.concatenate([right, left]), nearest], axis=1)
+            x = w.positions
+            rest = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) \
+                - cfg.membrane_prestrain * R  # prestrain: pulls with E t eps l depth / R
+            w.add_bonds(pairs, k_hoop, 0.0, rest_length=rest, exclude_contact=False,
+                        tension_only=True)
         # the closed counter-clockwise loop: right line (base -> tip), up the tip cap,
         # left line (tip -> base), down the base cap (the cap is numbered upward, from
         # the right line's end to the left's)

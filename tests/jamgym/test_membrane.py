@@ -96,3 +96,57 @@ def test_bead_overlaps_default_stiffness(sample):
     scale = p / 80e3
     assert ov.mean() < 0.004 * scale
     assert ov.max() <= 0.01 * scale
+
+
+def _sleeve_lateral_stress(cfg: SegmentConfig, p: float = 0.0) -> tuple[float, float]:
+    """Build the planar segment (gravity off), relax it 0.3 s (damped) at pressure ``p``;
+    return the beads' mean contact stress across the axis (Pa) and the Laplace pressure of
+    the membrane at its measured radius, ``E t <max(eps - u / R, 0)> / R`` (Pa; ``u``: how
+    far each membrane node moved in from R, relative to the core's centreline)."""
+    from jamgym import Segment
+    from jamgym.samples import contact_virial_stress
+
+    seg = Segment(cfg, seed=0)
+    w = seg.world
+    w.damping_rate = 50.0
+    w.pressure = p
+    seg.run(0.3)
+    x, a, n = w.positions, np.asarray(cfg.axis), np.asarray(seg.normal)
+    core = seg.core_positions() - seg.core_positions()[0]
+    mem = x[seg.parts.membrane] - seg.core_positions()[0]
+    s = mem @ a
+    radius = np.abs(mem @ n - np.interp(s, core @ a, core @ n))
+    R = cfg.membrane_radius_m
+    strain = np.maximum(cfg.membrane_prestrain - (R - radius) / R, 0.0)
+    laplace = cfg.membrane_youngs_modulus * cfg.membrane_thickness * strain.mean() / R
+    # the two strips the beads fill: between the core's surface and the membrane nodes'
+    area = 2.0 * (s.max() - s.min()) * (radius.mean() - cfg.membrane_node_radius_m
+                                        - cfg.core_radius)
+    sigma = contact_virial_stress(w, seg.parts.beads, cfg.depth_m, area=area)
+    return float(n @ sigma @ n), laplace
+
+
+def test_prestrained_membrane_squeezes_the_vented_sleeve_by_laplace():
+    """A membrane fitted over the sleeve with hoop strain eps squeezes it, vented, by the
+    Laplace pressure of its tension, ``E t eps_actual / R``: the beads' contact stress
+    across the axis (an independent measure: the contact forces) equals it as it equals
+    an applied vacuum of the same size (measured: 1.04 and 1.05, the strip-area estimate's
+    bias). The loose vented sleeve compacts under it (the membrane moves in by about 1 mm),
+    so eps = 0.2 keeps about 60 % of its nominal 9.6 kPa. Without prestrain the vented,
+    weightless sleeve carries no stress."""
+    cfg = SegmentConfig(gravity=(0.0, 0.0), membrane_prestrain=0.2)
+    assert cfg.prestress_pressure == pytest.approx(1.4e6 * 5e-4 * 0.2 / cfg.membrane_radius_m)
+    sig, laplace = _sleeve_lateral_stress(cfg)
+    sig_vac, _ = _sleeve_lateral_stress(cfg.with_(membrane_prestrain=0.0), p=laplace)
+    sig_free, _ = _sleeve_lateral_stress(cfg.with_(membrane_prestrain=0.0))
+    print(f"\nprestrain: sigma {sig:.0f} Pa, Laplace {laplace:.0f} Pa (nominal "
+          f"{cfg.prestress_pressure:.0f}); vacuum {laplace:.0f} Pa: sigma {sig_vac:.0f}; "
+          f"no prestrain: {sig_free:.1f}")
+    assert laplace > 0.2 * cfg.prestress_pressure
+    assert abs(sig / laplace - 1.0) < 0.08 and abs(sig_vac / laplace - 1.0) < 0.08
+    assert abs(sig / laplace - sig_vac / laplace) < 0.03
+    assert abs(sig_free) < 0.01 * laplace
+    with pytest.raises(ValueError, match=r"membrane_prestrain=0.7 .*\[0, 0.5\]"):
+        SegmentConfig(membrane_prestrain=0.7)
+    with pytest.raises(ValueError, match="membrane_prestrain=0.1 needs membrane_hoop=True"):
+        SegmentConfig(membrane_prestrain=0.1, membrane_hoop=False)

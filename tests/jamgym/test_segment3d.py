@@ -269,3 +269,52 @@ def test_3d_state_restores_bit_for_bit(seg3d):
     seg3d.set_state(s)
     seg3d.run(0.01)
     assert np.array_equal(seg3d.world.positions, a)
+
+
+def test_prestrained_tube_carries_a_pure_hoop_tension():
+    """``membrane_prestrain`` eps gives the tube's spring net the eigenstrain of a pure
+    hoop stress: on the built tube the springs pull each interior node toward the axis
+    with the Laplace pressure ``E t eps / R`` (continuum membrane theory) and carry no net
+    axial force across a ring (a prestrained tube must not load the caps along the axis).
+    An isotropic eigenstrain would carry ``E t eps / (1 - nu) = 1.5 E t eps`` axially."""
+    eps = 0.1
+    cfg = SegmentConfig(dim=3, membrane_prestrain=eps)
+    assert SegmentConfig(dim=3).to_dict() == {k: v for k, v in cfg.to_dict().items()
+                                              if k != "membrane_prestrain"}
+    seg = Segment(cfg, seed=0)
+    mesh, tube = seg._tube, seg.parts.membrane
+    x = np.array(seg.world.positions)
+    x[tube] = seg._local(*mesh.points.T)  # the tube as built, before the sleeve relaxed
+    w = seg.world
+    in_tube = np.zeros(w.n, dtype=bool)
+    in_tube[tube] = True
+    sel = in_tube[w._bidx[:, 0]] & in_tube[w._bidx[:, 1]]
+    i, j = w._bidx[sel, 0], w._bidx[sel, 1]
+    k, l0 = w._bpar[sel, 0], w._bpar[sel, 2]
+    e = x[j] - x[i]
+    length = np.linalg.norm(e, axis=1)
+    f = (k * (length - l0) / length)[:, None] * e  # tension pulls i toward j
+    node = np.zeros_like(x)
+    np.add.at(node, i, f)
+    np.add.at(node, j, -f)
+    a = np.asarray(cfg.axis)
+    R, L = cfg.membrane_radius_m, cfg.length
+    T = cfg.membrane_youngs_modulus * cfg.membrane_thickness * eps  # hoop tension, N/m
+    area = 2.0 * math.pi * R * (L / mesh.n_rings) / mesh.n_around
+    base = x[seg.parts.core[0]]
+    for ring in range(2, mesh.n_rings - 1):
+        ids = tube[mesh.ring(ring)]
+        rel = x[ids] - base
+        radial = rel - np.outer(rel @ a, a)
+        radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+        inward = -np.einsum("ij,ij->i", node[ids], radial) / area
+        np.testing.assert_allclose(inward, T / R, rtol=0.02)
+        np.testing.assert_allclose(node[ids] @ a, 0.0, atol=0.01 * T * area / R)
+    # axial force across the plane between the middle rings
+    mid = mesh.n_rings // 2
+    s_i, s_j = (x[i] - base) @ a, (x[j] - base) @ a
+    plane = (mid + 0.5) * L / mesh.n_rings
+    cross = (s_i - plane) * (s_j - plane) < 0
+    axial = float(np.abs((f[cross] @ a).sum()))
+    assert axial < 0.01 * T * 2.0 * math.pi * R, (axial, T * 2.0 * math.pi * R)
+    assert cfg.prestress_pressure == pytest.approx(T / R)
