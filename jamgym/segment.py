@@ -1060,6 +1060,14 @@ class Segment:
         w.set_velocities(held, np.zeros((len(held), self._dim)))
         rate0 = w.damping_rate
         w.damping_rate = max(rate0, 20.0)
+        if cfg.bead_layout == "annulus":
+            # the annulus rule overlaps beads by up to a diameter: released under light
+            # damping, that elastic energy blew the sleeve away (median 30 r_b from the
+            # core); at a damping rate of omega = sqrt(k / m) the contacts only push the
+            # beads apart
+            m = float(self._bead_mass(np.array([cfg.bead_radius]))[0])
+            omega = math.sqrt(cfg.contact_model.stiffness / m)
+            w.damping_rate = max(w.damping_rate, omega)
         # settle the contacts without loads (the annulus rule overlaps beads: this pushes
         # them apart); gravity and the other loads act from t = 0 on
         w.set_external_force(np.arange(w.n), np.zeros((w.n, self._dim)))
