@@ -1185,6 +1185,9 @@ def calibrated_config(dim: int = 2, segment_config: SegmentConfig | None = None,
         mine = json.loads(json.dumps(_json(segment_config.to_dict())))
         diff = [f"{k}={mine.get(k)!r} (calibrated: {v!r})" for k, v in ref.items()
                 if mine.get(k) != v]
+        # fields the calibration predates appear in to_dict only away from their default
+        diff += [f"{k}={v!r} (calibrated: its default)" for k, v in mine.items()
+                 if k not in ref]
         if diff:
             name = "SegmentConfig()" if dim == 2 else "SegmentConfig(dim=3)"
             raise ValueError(f"the {dim}D reduced model is calibrated for {name} only; "

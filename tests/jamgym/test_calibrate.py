@@ -115,6 +115,9 @@ def test_shipped_calibration_loads():
     calibrated_config(segment_config=SegmentConfig())
     with pytest.raises(ValueError, match="bead_radius"):
         calibrated_config(segment_config=SegmentConfig(bead_radius=2.5e-3))
+    # a field the calibration predates counts too, away from its default
+    with pytest.raises(ValueError, match=r"membrane_prestrain=0.1 \(calibrated: its default\)"):
+        calibrated_config(segment_config=SegmentConfig(membrane_prestrain=0.1))
     with pytest.raises(ValueError, match="calibrated for SegmentConfig\\(\\) only"):
         calibrated_config(2, segment_config=SegmentConfig(dim=3))
     roles = {p.role for p in POINTS}
