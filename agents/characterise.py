@@ -288,7 +288,7 @@ def characterise_main(args: argparse.Namespace) -> int:
                     progress=not args.quiet, plot=False, meta={"argv": sys.argv})
     out = Path(args.out)
     if plan["measure"] == "vibration":
-        title = (f"{args.dim}D default, free vibration ({args.release} release, "
+        title = (f"{_segment_label(args)}, free vibration ({args.release} release, "
                  f"{args.path} path), {args.orientation}")
         records = _loops(out, res.rows)
         if records:
@@ -306,10 +306,19 @@ def characterise_main(args: argparse.Namespace) -> int:
     return 0 if res.failed == 0 else 1
 
 
+def _segment_label(args) -> str:
+    """``2D default``, or the changed fields of ``--config`` (``2D, friction=0.2``)."""
+    fields = json.loads(args.config) if args.config else {}
+    if not fields:
+        return f"{args.dim}D default"
+    return f"{args.dim}D, " + ", ".join(f"{k}={v:g}" if isinstance(v, float) else
+                                        f"{k}={v}" for k, v in fields.items())
+
+
 def _cantilever_plots(args, plan, res, out: Path) -> list[str]:
     """The bending test's plots; returns the columns to print."""
     amps = tuple(plan["kw"]["amplitudes"])
-    title = f"{args.dim}D default, {args.test}, {args.orientation}"
+    title = f"{_segment_label(args)}, {args.test}, {args.orientation}"
     where = "midspan" if args.test == "three-point" else "tip"
     if plan["span"] is not None:
         title += f", span {plan['span'] * 1e3:.4g} mm"
