@@ -41,7 +41,8 @@ DEM_EPISODES = {env: ROOT / "docs" / "results" / f"{v}_baselines" / "episodes.cs
                 for env, v in (("JamSegment-v1", "v1"), ("JamSegment-v0", "v0"),
                                ("JamSegment3D-v0", "3d"))}
 # v1 after the planar pressure-loop fix: ``jamgym evaluate --env JamSegment-v1 --agent all
-# --episodes 20 --seed 20000 --num-envs 2`` (2026-12-25)
+# --episodes 50 --seed 20000 --num-envs 2`` (2026-12-25; its first 20 episodes are bit for
+# bit those of the 20-episode run the xfail's numbers were measured on)
 DEM_EPISODES["JamSegment-v1"] = ROOT / "docs" / "results" / "v1_baselines_loopfix" / \
     "episodes.csv"
 SEEDS = range(20000, 20020)
