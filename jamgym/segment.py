@@ -36,7 +36,7 @@ length). Gravity acts with the true masses even when ``mass_scaling`` inflates i
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
@@ -531,6 +531,15 @@ class SegmentConfig:
         object.__setattr__(new, "_defaulted",
                            tuple(k for k in _DERIVED if k in kept or k in new._defaulted))
         return new
+
+    def __repr__(self) -> str:
+        """The dataclass repr, less the fields added after cache keys and shipped data were
+        made while they are at their default (the shipped env states are keyed by the
+        SHA-256 of a repr that contains this config)."""
+        parts = [f"{f.name}={getattr(self, f.name)!r}" for f in fields(self) if f.repr
+                 and not (f.name in _ADDED_FIELDS
+                          and getattr(self, f.name) == _ADDED_FIELDS[f.name])]
+        return f"{type(self).__qualname__}({', '.join(parts)})"
 
     def to_dict(self) -> dict:
         """Plain dict of the fields (for logs and caches). A planar config leaves out

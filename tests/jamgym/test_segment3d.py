@@ -281,6 +281,9 @@ def test_prestrained_tube_carries_a_pure_hoop_tension():
     cfg = SegmentConfig(dim=3, membrane_prestrain=eps)
     assert SegmentConfig(dim=3).to_dict() == {k: v for k, v in cfg.to_dict().items()
                                               if k != "membrane_prestrain"}
+    # the shipped env states are keyed by the config's repr: at 0 the field stays out
+    assert "membrane_prestrain" not in repr(SegmentConfig(dim=3))
+    assert "membrane_prestrain=0.1" in repr(cfg)
     seg = Segment(cfg, seed=0)
     mesh, tube = seg._tube, seg.parts.membrane
     x = np.array(seg.world.positions)
