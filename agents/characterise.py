@@ -84,6 +84,10 @@ def _prepare(args: argparse.Namespace) -> dict:
                          f"{args.config!r}")
     fields = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
     base = SegmentConfig(**{"dim": args.dim, **fields})
+    # the plots' name of the segment: the default, or the changed fields
+    changed = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                        for k, v in fields.items())
+    label = f"{args.dim}D, {changed}" if changed else f"{args.dim}D default"
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     if args.test == "vibration":
         kw = {"orientation": args.orientation, "release": args.release, "path": args.path,
@@ -94,7 +98,7 @@ def _prepare(args: argparse.Namespace) -> dict:
         prepare_out(args.out, ["results.csv", "results.parquet", "sweep.json",
                                "ringdown.png", "damping.png"], overwrite=True)
         return {"points": points, "seeds": seeds, "base": base, "kw": kw,
-                "measure": "vibration"}
+                "measure": "vibration", "label": label}
     amps = _amplitudes(args.amplitudes)
     kw = {"orientation": args.orientation, "amplitudes": list(amps), "rate": rate}
     span = None
@@ -119,7 +123,7 @@ def _prepare(args: argparse.Namespace) -> dict:
     prepare_out(args.out, ["results.csv", "results.parquet", "sweep.json", "loops.png",
                            "stiffness.png"], overwrite=True)
     return {"points": points, "seeds": seeds, "base": base, "kw": kw,
-            "measure": args.test, "span": span}
+            "measure": args.test, "span": span, "label": label}
 
 
 def _loops(out: Path, rows: list[dict]) -> list[tuple[dict, dict]]:
@@ -288,7 +292,7 @@ def characterise_main(args: argparse.Namespace) -> int:
                     progress=not args.quiet, plot=False, meta={"argv": sys.argv})
     out = Path(args.out)
     if plan["measure"] == "vibration":
-        title = (f"{_segment_label(args)}, free vibration ({args.release} release, "
+        title = (f"{plan['label']}, free vibration ({args.release} release, "
                  f"{args.path} path), {args.orientation}")
         records = _loops(out, res.rows)
         if records:
@@ -306,19 +310,10 @@ def characterise_main(args: argparse.Namespace) -> int:
     return 0 if res.failed == 0 else 1
 
 
-def _segment_label(args) -> str:
-    """``2D default``, or the changed fields of ``--config`` (``2D, friction=0.2``)."""
-    fields = json.loads(args.config) if args.config else {}
-    if not fields:
-        return f"{args.dim}D default"
-    return f"{args.dim}D, " + ", ".join(f"{k}={v:g}" if isinstance(v, float) else
-                                        f"{k}={v}" for k, v in fields.items())
-
-
 def _cantilever_plots(args, plan, res, out: Path) -> list[str]:
     """The bending test's plots; returns the columns to print."""
     amps = tuple(plan["kw"]["amplitudes"])
-    title = f"{_segment_label(args)}, {args.test}, {args.orientation}"
+    title = f"{plan['label']}, {args.test}, {args.orientation}"
     where = "midspan" if args.test == "three-point" else "tip"
     if plan["span"] is not None:
         title += f", span {plan['span'] * 1e3:.4g} mm"

@@ -796,12 +796,8 @@ class Segment:
         # so k = sqrt(3)/2 E t for the latex sheet (its Poisson ratio is the net's 1/3)
         k_mem = math.sqrt(3.0) / 2.0 * cfg.membrane_youngs_modulus * cfg.membrane_thickness
         c_mem = 2.0 * 0.3 * math.sqrt(k_mem * 0.5 * m_node)
-        ring = np.arange(len(mesh.points)) // n_around
-        r0, r1 = ring[mesh.edges[:, 0]], ring[mesh.edges[:, 1]]
-        share = np.where((r0 == r1) & ((r0 == 0) | (r0 == n_rings)), 0.5, 1.0)
         w.add_bonds(tube[mesh.edges], k_mem, c_mem,
-                    rest_length=self._prestrained_lengths(tube[mesh.edges], int(core[0]),
-                                                          share))
+                    rest_length=self._prestrained_lengths(mesh, tube, int(core[0]), k_mem))
         base_ring = tube[mesh.ring(0)]
         tip_ring = tube[mesh.ring(-1)]
         # end caps: rings of particles from the core surface out to the tube
@@ -833,16 +829,17 @@ class Segment:
         self._light = np.concatenate([tube, base, tip])
         self._light_true_mass = 930.0 * cfg.membrane_thickness * area_node
 
-    def _prestrained_lengths(self, pairs: np.ndarray, base: int,
-                             share: np.ndarray) -> np.ndarray:
+    def _prestrained_lengths(self, mesh, tube: np.ndarray, base: int,
+                             k: float) -> np.ndarray:
         """Rest lengths of the 3D tube's springs, m: the built lengths with the
         eigenstrain that gives a pure hoop tension ``E t membrane_prestrain`` (N/m) on the
         built tube. The net's membrane stiffness ``sum_e k l^2 n n n n / A`` (A = 2 pi R L)
         is that of its actual triangles (not quite equilateral, so not quite the latex's);
         the eigenstrain solves it for hoop tension T, no axial tension and no shear, and
-        each edge's rest length takes its share ``n . eps* . n``. ``base``: the particle
-        on the axis at s = 0; ``share``: each edge's adjacent triangles over 2 (the end
-        rings' edges border one triangle, so they count half in the net's stiffness)."""
+        each edge's rest length takes its share ``n . eps* . n`` (``mesh.edges`` of the
+        particles ``tube``, springs ``k``, N/m; ``base``: the particle on the axis at
+        s = 0). The end rings' edges border one triangle, so they count half."""
+        pairs = tube[mesh.edges]
         x = self.world.positions
         e = x[pairs[:, 1]] - x[pairs[:, 0]]
         length = np.linalg.norm(e, axis=1)
@@ -855,7 +852,9 @@ class Segment:
         radial /= np.linalg.norm(radial, axis=1, keepdims=True)
         c = np.einsum("ij,ij->i", e, np.cross(a, radial)) / length  # hoop cosine
         s = (e @ a) / length  # axial cosine
-        k = np.sqrt(3.0) / 2.0 * cfg.membrane_youngs_modulus * cfg.membrane_thickness
+        ring = np.arange(len(mesh.points)) // mesh.n_around
+        r0, r1 = ring[mesh.edges[:, 0]], ring[mesh.edges[:, 1]]
+        share = np.where((r0 == r1) & ((r0 == 0) | (r0 == mesh.n_rings)), 0.5, 1.0)
         area = 2.0 * math.pi * cfg.membrane_radius_m * cfg.length
         stress = np.stack([c * c, s * s, c * s], axis=1)  # n n, components hh, aa, ha
         strain = np.stack([c * c, s * s, 2.0 * c * s], axis=1)  # n . eps . n
